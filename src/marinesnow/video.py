@@ -12,8 +12,8 @@ forward, dropping the frames before ``start`` (never ``any_frame=True``, which w
 return a broken, non-keyframe-based picture). Cost therefore depends on the clip length
 and the keyframe interval, not on where in an hours-long recording the clip lies.
 
-Clips are written as FFV1 in Matroska with the ``gbrp`` pixel format: planar RGB, so the
-round trip of RGB frames is bit-exact.
+Clips are written as FFV1 in Matroska with the ``bgr0`` pixel format (8-bit RGB, coded
+with FFV1's reversible colour transform), so the round trip of RGB frames is bit-exact.
 """
 
 from __future__ import annotations
@@ -36,8 +36,10 @@ from .timecode import format_time
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp")
 _CONTAINER_FORMATS = {".mkv": "matroska", ".mp4": "mp4", ".mov": "mov", ".avi": "avi"}
-# FFmpeg prints warnings of its own for damaged input; we report our own one line instead.
-av.logging.set_level(av.logging.PANIC)
+# FFmpeg's own messages: errors are captured while decoding (a decoder that conceals damage,
+# e.g. FFV1's "slice CRC mismatch", only says so in its log) and reported as one line.
+av.logging.set_level(av.logging.ERROR)
+_AV_ERROR = 16  # AV_LOG_ERROR
 
 
 @dataclass(frozen=True)
@@ -174,12 +176,15 @@ def _probe_folder(folder: Path, fps: Fraction) -> VideoInfo:
 
 def read_frames(path: str | os.PathLike, start: Fraction | float | None = None,
                 end: Fraction | float | None = None,
-                fps: float | Fraction | str | None = None) -> Iterator[Frame]:
+                fps: float | Fraction | str | None = None,
+                stats: dict | None = None) -> Iterator[Frame]:
     """Frames with ``start <= t < end`` (seconds from the first frame), in order.
 
     ``None`` means the beginning / the end of the recording. A video is seeked to the
     keyframe at or before ``start`` and decoded forward; a frame folder reads only the
-    files in range. Raises :class:`UserError` for unreadable or corrupt input.
+    files in range. ``stats``, if given, receives ``decoded``: the number of frames the
+    decoder produced (wanted or dropped), which shows the cost of a seek.
+    Raises :class:`UserError` for unreadable or corrupt input.
     """
     path = Path(path)
     start = Fraction(0) if start is None else Fraction(start)
@@ -187,12 +192,13 @@ def read_frames(path: str | os.PathLike, start: Fraction | float | None = None,
     if not path.exists():
         raise UserError(path, "does not exist")
     if path.is_dir():
-        yield from _read_folder(path, start, end, _as_fraction_fps(fps, path))
+        yield from _read_folder(path, start, end, _as_fraction_fps(fps, path), stats)
     else:
-        yield from _read_video(path, start, end)
+        yield from _read_video(path, start, end, stats)
 
 
-def _read_folder(folder: Path, start: Fraction, end: Fraction | None, fps: Fraction) -> Iterator[Frame]:
+def _read_folder(folder: Path, start: Fraction, end: Fraction | None, fps: Fraction,
+                 stats: dict | None) -> Iterator[Frame]:
     import cv2
 
     files = frame_files(folder)
@@ -203,6 +209,8 @@ def _read_folder(folder: Path, start: Fraction, end: Fraction | None, fps: Fract
     shape = None
     for i in range(first, last):
         img = cv2.imread(str(files[i]), cv2.IMREAD_COLOR)
+        if stats is not None:
+            stats["decoded"] = stats.get("decoded", 0) + 1
         if img is None:
             raise UserError(files[i], "is not a readable image")
         if shape is None:
@@ -213,7 +221,7 @@ def _read_folder(folder: Path, start: Fraction, end: Fraction | None, fps: Fract
         yield Frame(i, Fraction(i) / fps, i, np.ascontiguousarray(img[:, :, ::-1]))
 
 
-def _read_video(path: Path, start: Fraction, end: Fraction | None) -> Iterator[Frame]:
+def _read_video(path: Path, start: Fraction, end: Fraction | None, stats: dict | None) -> Iterator[Frame]:
     container = _open_video(path)
     with container:
         stream = container.streams.video[0]
@@ -227,7 +235,7 @@ def _read_video(path: Path, start: Fraction, end: Fraction | None) -> Iterator[F
             if start > 0:
                 seek_to = max(origin, target - math.ceil(margin / tb))
                 container.seek(seek_to, stream=stream, backward=True, any_frame=False)
-            frames = _decode(container, stream, path)
+            frames = _decode(container, stream, path, stats)
             first = next(frames, None)
             # Some demuxers land after the target (an index that is coarse or keyed on dts):
             # then step further back, doubling, until the first decoded frame is not late.
@@ -257,11 +265,19 @@ def _chain(first, rest):
     yield from rest
 
 
-def _decode(container, stream, path: Path):
+def _decode(container, stream, path: Path, stats: dict | None):
     try:
-        for packet in container.demux(stream):
-            for frame in packet.decode():
-                yield frame
+        with av.logging.Capture(local=False) as messages:
+            for packet in container.demux(stream):
+                for frame in packet.decode():
+                    if stats is not None:
+                        stats["decoded"] = stats.get("decoded", 0) + 1
+                    errors = [m for m in messages if m[0] <= _AV_ERROR]
+                    if errors:
+                        at = float(frame.pts * stream.time_base) if frame.pts is not None else float("nan")
+                        raise UserError(path, f"is corrupt near {at:.3f} s "
+                                              f"({errors[0][1]}: {errors[0][2].strip()})")
+                    yield frame
     except av.error.FFmpegError as err:
         raise UserError(path, f"is corrupt: decoding failed ({_reason(err)})") from None
 
@@ -329,7 +345,7 @@ class VideoWriter:
         if self.codec == "ffv1":
             s = self._container.add_stream("ffv1", rate=self.fps,
                                            options={"level": "3", "slicecrc": "1", "g": "1"})
-            s.pix_fmt = "gbrp"
+            s.pix_fmt = "bgr0"  # FFV1 codes 8-bit RGB as bgr0 (reversible colour transform, lossless)
             s.width, s.height = width, height
         elif self.codec == "h264":
             s = self._container.add_stream("libx264", rate=self.fps,
@@ -493,7 +509,7 @@ def extract_clip(source: str | os.PathLike, start: Fraction, end: Fraction, out:
         "height": info.height,
         "source_codec": info.codec,
         "clip": out.name,
-        "clip_codec": "ffv1/gbrp",
+        "clip_codec": "ffv1/bgr0",
     }
     try:
         write_json(sidecar, meta)

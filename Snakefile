@@ -1,0 +1,20 @@
+# marinesnow: marine snow removal with internally generated pseudo ground truth.
+#   snakemake -j2 results/report.html      (the embedded demo: config/config.yaml)
+# Thin on purpose: the stages live in workflow/rules/, the code in src/marinesnow/.
+from snakemake.utils import min_version
+
+min_version("9.0")
+
+
+configfile: "config/config.yaml"
+
+
+include: "workflow/rules/common.smk"
+include: "workflow/rules/clips.smk"
+include: "workflow/rules/report.smk"
+
+
+rule all:
+    default_target: True
+    input:
+        "results/report.html",

@@ -1,0 +1,40 @@
+# The embedded default: rendered underwater footage (resources/demo/, made by the `simulate`
+# rule on first run), small enough for a laptop. To use your own footage, add it under
+# `recordings:` and name clips of it below; see README.md ("Your own footage").
+# Every key is described in workflow/schemas/config.schema.yaml.
+
+seed: 0
+
+# ---------------------------------------------------------------- synthetic demo footage
+simulate:
+  out_dir: resources/demo
+  recordings: {}
+
+# ---------------------------------------------------------------- recordings
+# id -> a video file (MP4/MOV/MKV...) or a folder of frames (sorted by name) with its fps.
+recordings:
+  survey_lowsnow: {path: resources/demo/survey_lowsnow/video.mkv}
+  hover_heavysnow: {path: resources/demo/hover_heavysnow/video.mkv}
+  eval_heavy: {path: resources/demo/eval_heavy/video.mkv}
+  eval_light: {path: resources/demo/eval_light/video.mkv}
+  # pool: {path: ../shared/data/subvo/images, fps: 1}
+
+# ---------------------------------------------------------------- clips
+# Times are HH:MM:SS.mmm or seconds; a clip holds the frames with start <= t < end.
+clean_clips:       # minimal-snow reference footage: the pseudo ground truth
+  survey_a: {recording: survey_lowsnow, start: "00:00:00.000", end: "00:00:15.000"}
+  survey_b: {recording: survey_lowsnow, start: "00:00:15.000", end: "00:00:30.000"}
+  survey_c: {recording: survey_lowsnow, start: "00:00:30.000", end: "00:00:45.000"}
+
+snow_clips:        # snowy footage with a static background: the source of the snow masks
+  hover_a: {recording: hover_heavysnow, start: 0, end: 20, patches: auto}
+
+eval_sequences:    # enhanced and measured
+  eval_heavy: {recording: eval_heavy, start: 0, end: 10}
+  eval_light: {recording: eval_light, start: 0, end: 10}
+
+clips:
+  preview: true    # an H.264 .mp4 beside every lossless FFV1 clip
+
+report:
+  thumbnails: 4

@@ -1,0 +1,95 @@
+"""The ``marinesnow`` command line: one subcommand per pipeline stage.
+
+Each stage's module registers its own subcommand with ``add_parser(subparsers)`` and sets
+``func``; errors a user can cause print one line and exit with status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from fractions import Fraction
+
+from . import __version__, logs
+from .errors import UserError, exit_on_user_error
+from .timecode import format_time, parse_time
+
+
+def _time(text: str) -> Fraction:
+    try:
+        return parse_time(text)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(str(err)) from None
+
+
+def _extract(args: argparse.Namespace) -> None:
+    from .video import extract_clip
+
+    meta = extract_clip(args.recording, args.start, args.end, args.out, fps=args.fps,
+                        preview=args.preview, progress=not args.quiet)
+    print(f"{args.out}: {meta['frame_count']} frames {meta['width']}x{meta['height']} "
+          f"[{format_time(args.start)}, {format_time(args.end)}) from {args.recording}")
+
+
+def _probe(args: argparse.Namespace) -> None:
+    import json
+
+    from .video import probe
+
+    print(json.dumps(probe(args.recording, args.fps).to_json(), indent=2))
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="marinesnow", description=__doc__.splitlines()[0])
+    p.add_argument("--version", action="version", version=f"marinesnow {__version__}")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    e = sub.add_parser("extract", help="cut a clip [start, end) out of a recording, frame-exact and lossless")
+    e.add_argument("recording", help="video file, or a folder of frames (needs --fps)")
+    e.add_argument("--start", type=_time, required=True, help="HH:MM:SS.mmm or seconds")
+    e.add_argument("--end", type=_time, required=True, help="HH:MM:SS.mmm or seconds (exclusive)")
+    e.add_argument("--out", required=True, help="output clip (.mkv, FFV1); a sidecar .json is written beside it")
+    e.add_argument("--fps", type=float, help="frame rate of a frame folder")
+    e.add_argument("--preview", help="also write an H.264 preview to this .mp4")
+    e.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    e.set_defaults(func=_extract)
+
+    pr = sub.add_parser("probe", help="print duration, fps, frame count, size and codec of a recording")
+    pr.add_argument("recording")
+    pr.add_argument("--fps", type=float, help="frame rate of a frame folder")
+    pr.set_defaults(func=_probe)
+
+    for module in _STAGE_CLIS:
+        module.add_parser(sub)
+    return p
+
+
+def _stage_clis() -> list:
+    """Stage modules that register subcommands (imported lazily: only those present)."""
+    import importlib
+
+    mods = []
+    for name in ("marinesnow.sim.cli", "marinesnow.dataset_cli", "marinesnow.metrics.cli"):
+        try:
+            mods.append(importlib.import_module(name))
+        except ModuleNotFoundError as err:
+            if err.name != name and not name.startswith(str(err.name)):
+                raise
+    return mods
+
+
+_STAGE_CLIS: list = []
+
+
+def main(argv: list[str] | None = None) -> int:
+    global _STAGE_CLIS
+    _STAGE_CLIS = _stage_clis()
+    args = build_parser().parse_args(argv)
+    logs.setup()
+    with exit_on_user_error():
+        args.func(args)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

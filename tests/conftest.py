@@ -1,0 +1,58 @@
+"""Shared fixtures: small generated recordings (real encoders, real files)."""
+
+from __future__ import annotations
+
+from fractions import Fraction
+from pathlib import Path
+
+import av
+import numpy as np
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+SUBVO = REPO.parent / "shared" / "data" / "subvo"
+
+
+def pattern_frame(i: int, h: int = 48, w: int = 64) -> np.ndarray:
+    """A frame whose content identifies its index (a moving bar plus a per-frame level)."""
+    img = np.zeros((h, w, 3), np.uint8)
+    yy, xx = np.mgrid[0:h, 0:w]
+    img[..., 0] = (i * 7) % 256
+    img[..., 1] = ((xx * 4 + i * 3) % 256).astype(np.uint8)
+    img[..., 2] = ((yy * 5) % 256).astype(np.uint8)
+    img[: h // 4, : (i % w)] = 255
+    return img
+
+
+def make_h264(path: Path, n: int, fps: int = 10, gop_s: float = 6.0, h: int = 48, w: int = 64,
+              bframes: int = 2) -> Path:
+    """An H.264 MP4 with a fixed keyframe interval of ``gop_s`` seconds and B-frames."""
+    gop = int(round(gop_s * fps))
+    with av.open(str(path), "w") as c:
+        s = c.add_stream("libx264", rate=fps, options={
+            "g": str(gop), "keyint_min": str(gop), "sc_threshold": "0", "crf": "18",
+            "bf": str(bframes), "preset": "ultrafast" if bframes == 0 else "veryfast"})
+        s.width, s.height, s.pix_fmt = w, h, "yuv420p"
+        s.codec_context.time_base = Fraction(1, fps)
+        for i in range(n):
+            f = av.VideoFrame.from_ndarray(pattern_frame(i, h, w), format="rgb24")
+            f.pts = i
+            f.time_base = s.codec_context.time_base
+            for p in s.encode(f):
+                c.mux(p)
+        for p in s.encode():
+            c.mux(p)
+    return path
+
+
+@pytest.fixture(scope="session")
+def h264_recording(tmp_path_factory) -> Path:
+    """40 s at 10 fps, a keyframe every 6 s (so most clip starts fall between keyframes)."""
+    return make_h264(tmp_path_factory.mktemp("rec") / "rec.mp4", 400)
+
+
+@pytest.fixture
+def subvo() -> Path:
+    if not (SUBVO / "images").is_dir():
+        pytest.skip("../shared/data/subvo is absent")
+    return SUBVO

@@ -1,0 +1,20 @@
+# The report: one self-contained page from the outputs of every stage (included last,
+# after every stage has registered its inputs in REPORT_SECTIONS).
+
+
+rule report:
+    input:
+        **REPORT_SECTIONS,
+    output:
+        "results/report.html",
+    params:
+        sections=list(REPORT_SECTIONS),
+        report=config["report"],
+        config=config,
+    log:
+        "results/logs/report.log",
+    resources:
+        mem_mb=2000,
+        runtime=10,
+    script:
+        "../../scripts/report.py"
