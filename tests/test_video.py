@@ -188,7 +188,7 @@ def test_cli_reports_one_line_and_exit_2(good_mkv, tmp_path):
     assert r.returncode == 2
     assert r.stderr.strip().count("\n") == 0 and "beyond the recording" in r.stderr
     assert not out.exists()
-    cmd[6] = "00:00:05.5"
+    cmd[8] = "00:00:05.5"  # end within the 6 s recording: [4, 5.5) s
     r = subprocess.run(cmd, capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     assert video.probe(out).frame_count == 15 and out.with_suffix(".json").exists()
