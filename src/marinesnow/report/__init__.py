@@ -16,7 +16,7 @@ from pathlib import Path
 
 from ..video import atomic_output
 from . import provenance
-from .html import page
+from .layout import page
 
 #: Display order of the sections; stages not listed come after, in registration order.
 ORDER = ["clips", "dataset", "train", "enhance", "metrics"]

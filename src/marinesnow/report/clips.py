@@ -7,7 +7,7 @@ from fractions import Fraction
 from pathlib import Path
 
 from ..video import read_frames
-from .html import esc, img, png_data_uri, section, table
+from .layout import esc, img, png_data_uri, section, table
 
 KIND_TITLES = {"clean": "Clean reference clips", "snow": "Snow clips (static background)",
                "eval": "Evaluation sequences"}

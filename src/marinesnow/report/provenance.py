@@ -6,7 +6,7 @@ import subprocess
 from importlib import metadata
 
 from ..config import config_hash
-from .html import section, table
+from .layout import section, table
 
 PACKAGES = ["marinesnow", "snakemake", "torch", "av", "opencv-python-headless", "numpy", "pandas",
             "pycolmap", "open3d-cpu", "dvc"]
