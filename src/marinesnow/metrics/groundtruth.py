@@ -1,0 +1,282 @@
+"""Ground-truth metrics: pixel error against a clean twin, trajectory error, cloud error.
+
+Pure kernels on arrays, no I/O.
+
+* :func:`psnr`, :func:`ssim` — images ``(H, W)`` or ``(H, W, C)``, any dtype, on a given
+  ``data_range`` (255 for uint8). SSIM is Wang et al. (2004) with an 11-tap Gaussian window
+  (sigma 1.5), K1 = 0.01, K2 = 0.03, averaged over the channels and over the pixels whose
+  window lies inside the image: the same numbers as scikit-image's
+  ``structural_similarity(gaussian_weights=True, sigma=1.5, use_sample_covariance=False)``.
+* :func:`umeyama` — the least-squares similarity ``dst ≈ s R src + t`` (Umeyama 1991).
+* :func:`ate` — absolute trajectory error after Sim(3) alignment of the positions.
+* :func:`rpe` — relative pose error over a fixed frame offset.
+* :func:`cloud_accuracy_completeness`, :func:`depth_agreement` — a dense cloud against the
+  true surface (points, or depth maps with their cameras).
+
+Poses are ``(N, 4, 4)`` camera-to-world matrices (OpenCV camera axes: x right, y down,
+z forward); positions ``(N, 3)``; units are whatever the ground truth uses (metres for the
+rendered sequences, centimetres for SUBVO).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+# --------------------------------------------------------------------------- pixels
+
+
+def psnr(img: np.ndarray, ref: np.ndarray, data_range: float = 255.0) -> float:
+    """Peak signal-to-noise ratio in dB; ``inf`` for identical images."""
+    if img.shape != ref.shape:
+        raise ValueError(f"shapes differ: {img.shape} vs {ref.shape}")
+    mse = float(np.mean((img.astype(np.float64) - ref.astype(np.float64)) ** 2))
+    if mse == 0.0:
+        return float("inf")
+    return float(10.0 * np.log10(data_range**2 / mse))
+
+
+SSIM_SIGMA = 1.5
+SSIM_RADIUS = 5  # int(3.5 * sigma + 0.5): the truncation scikit-image uses
+
+
+def ssim_map(img: np.ndarray, ref: np.ndarray, data_range: float = 255.0) -> np.ndarray:
+    """Per-pixel SSIM of two single-channel images ``(H, W)``, float64, same shape.
+
+    Gaussian-weighted local statistics (population covariance). Values within
+    ``SSIM_RADIUS`` of the border use a reflected window; :func:`ssim` leaves them out.
+    """
+    x = img.astype(np.float64)
+    y = ref.astype(np.float64)
+    k = 2 * SSIM_RADIUS + 1
+
+    def blur(a):
+        return cv2.GaussianBlur(a, (k, k), SSIM_SIGMA, borderType=cv2.BORDER_REFLECT)
+
+    mx, my = blur(x), blur(y)
+    vx = blur(x * x) - mx * mx
+    vy = blur(y * y) - my * my
+    cxy = blur(x * y) - mx * my
+    c1 = (0.01 * data_range) ** 2
+    c2 = (0.03 * data_range) ** 2
+    return ((2 * mx * my + c1) * (2 * cxy + c2)) / ((mx * mx + my * my + c1) * (vx + vy + c2))
+
+
+def ssim(img: np.ndarray, ref: np.ndarray, data_range: float = 255.0) -> float:
+    """Mean SSIM of ``(H, W)`` or ``(H, W, C)`` images (channels averaged); 1 for identical."""
+    if img.shape != ref.shape:
+        raise ValueError(f"shapes differ: {img.shape} vs {ref.shape}")
+    if min(img.shape[:2]) <= 2 * SSIM_RADIUS:
+        raise ValueError(f"image {img.shape[:2]} is too small for an {2 * SSIM_RADIUS + 1}-pixel SSIM window")
+    if img.ndim == 2:
+        img, ref = img[..., None], ref[..., None]
+    r = SSIM_RADIUS
+    vals = [ssim_map(img[..., c], ref[..., c], data_range)[r:-r, r:-r].mean() for c in range(img.shape[2])]
+    return float(np.mean(vals))
+
+
+# --------------------------------------------------------------------------- trajectories
+
+
+@dataclass(frozen=True)
+class Sim3:
+    """``x -> scale * rotation @ x + translation``."""
+
+    scale: float
+    rotation: np.ndarray  # (3, 3)
+    translation: np.ndarray  # (3,)
+
+    def apply(self, points: np.ndarray) -> np.ndarray:
+        """Transform ``(N, 3)`` points."""
+        return self.scale * points @ self.rotation.T + self.translation
+
+    def apply_poses(self, poses: np.ndarray) -> np.ndarray:
+        """Transform ``(N, 4, 4)`` camera-to-world poses (rotation and centre; no scale on R)."""
+        out = np.array(poses, dtype=np.float64, copy=True)
+        out[:, :3, :3] = self.rotation @ poses[:, :3, :3]
+        out[:, :3, 3] = self.apply(poses[:, :3, 3])
+        return out
+
+    def matrix(self) -> np.ndarray:
+        m = np.eye(4)
+        m[:3, :3] = self.scale * self.rotation
+        m[:3, 3] = self.translation
+        return m
+
+
+def umeyama(src: np.ndarray, dst: np.ndarray, with_scale: bool = True) -> Sim3:
+    """Least-squares similarity mapping ``src`` ``(N, D)`` onto ``dst`` ``(N, D)`` (D = 2 or 3).
+
+    Umeyama (1991), with the reflection fix. Needs ``N >= 2`` non-coincident points
+    (a rotation about the line through collinear points is then arbitrary, which does not
+    change the residuals). ``with_scale=False`` gives the rigid SE(3) fit.
+    """
+    src = np.asarray(src, dtype=np.float64)
+    dst = np.asarray(dst, dtype=np.float64)
+    if src.shape != dst.shape or src.ndim != 2 or src.shape[0] < 2:
+        raise ValueError(f"need two (N>=2, D) arrays of the same shape, got {src.shape} and {dst.shape}")
+    n, d = src.shape
+    mu_s, mu_d = src.mean(0), dst.mean(0)
+    xs, xd = src - mu_s, dst - mu_d
+    var_s = float((xs**2).sum() / n)
+    if var_s <= 1e-300:
+        raise ValueError("the source points coincide: no similarity can be estimated")
+    cov = xd.T @ xs / n
+    u, sig, vt = np.linalg.svd(cov)
+    s_fix = np.eye(d)
+    if np.linalg.det(u) * np.linalg.det(vt) < 0:
+        s_fix[-1, -1] = -1.0
+    rot = u @ s_fix @ vt
+    scale = float(np.trace(np.diag(sig) @ s_fix) / var_s) if with_scale else 1.0
+    trans = mu_d - scale * rot @ mu_s
+    return Sim3(scale, rot, trans)
+
+
+def ate(est: np.ndarray, gt: np.ndarray, with_scale: bool = True) -> dict:
+    """Absolute trajectory error of positions ``est`` against ``gt`` (both ``(N, 3)``).
+
+    ``est`` is first aligned to ``gt`` by the Sim(3) (or SE(3)) Umeyama fit; the errors
+    are the distances of matching positions after that, in ``gt``'s units. Returns
+    ``rmse``, ``mean``, ``median``, ``max``, ``n`` and the alignment ``sim3``.
+    """
+    align = umeyama(est, gt, with_scale)
+    err = np.linalg.norm(align.apply(est) - gt, axis=1)
+    return {"rmse": float(np.sqrt(np.mean(err**2))), "mean": float(err.mean()),
+            "median": float(np.median(err)), "max": float(err.max()), "n": int(len(err)),
+            "errors": err, "sim3": align}
+
+
+def _rotation_angle_deg(r: np.ndarray) -> np.ndarray:
+    c = (np.trace(r, axis1=-2, axis2=-1) - 1.0) / 2.0
+    return np.degrees(np.arccos(np.clip(c, -1.0, 1.0)))
+
+
+def rpe(est: np.ndarray, gt: np.ndarray, delta: int = 1, scale: float = 1.0) -> dict:
+    """Relative pose error over ``delta`` frames (Sturm et al. 2012, TUM benchmark).
+
+    ``est``, ``gt``: ``(N, 4, 4)`` camera-to-world poses, or ``(N, 3)`` positions when
+    there are no orientations (SUBVO). ``scale`` multiplies the estimated translations
+    (the Sim(3) scale from :func:`ate`, so that a monocular trajectory is compared in
+    ``gt``'s units). With poses, the error of pair ``(i, i+delta)`` is
+    ``E = (G_i^-1 G_j)^-1 (P_i^-1 P_j)``: translation ``|t(E)|`` and rotation angle of
+    ``E`` in degrees. With positions, the translation error is the length of the
+    difference of the displacement vectors after rotating ``est`` into ``gt``'s frame, so
+    pass positions already aligned by :func:`ate` (``scale`` is then 1).
+    """
+    est = np.asarray(est, dtype=np.float64)
+    gt = np.asarray(gt, dtype=np.float64)
+    if est.shape != gt.shape:
+        raise ValueError(f"shapes differ: {est.shape} vs {gt.shape}")
+    n = est.shape[0]
+    if n <= delta:
+        return {"trans_rmse": float("nan"), "rot_rmse_deg": float("nan"), "n": 0}
+    if est.ndim == 2:
+        d_est = (est[delta:] - est[:-delta]) * scale
+        d_gt = gt[delta:] - gt[:-delta]
+        te = np.linalg.norm(d_est - d_gt, axis=1)
+        return {"trans_rmse": float(np.sqrt(np.mean(te**2))), "trans_mean": float(te.mean()),
+                "rot_rmse_deg": float("nan"), "n": int(len(te))}
+    e = est.copy()
+    e[:, :3, 3] *= scale
+    rel_e = np.linalg.inv(e[:-delta]) @ e[delta:]
+    rel_g = np.linalg.inv(gt[:-delta]) @ gt[delta:]
+    err = np.linalg.inv(rel_g) @ rel_e
+    te = np.linalg.norm(err[:, :3, 3], axis=1)
+    re = _rotation_angle_deg(err[:, :3, :3])
+    return {"trans_rmse": float(np.sqrt(np.mean(te**2))), "trans_mean": float(te.mean()),
+            "rot_rmse_deg": float(np.sqrt(np.mean(re**2))), "n": int(len(te))}
+
+
+def align_poses(est: np.ndarray, gt: np.ndarray) -> Sim3:
+    """Sim(3) taking estimated camera-to-world poses ``(N, 4, 4)`` onto ``gt``'s frame.
+
+    Unlike a fit to the positions alone, it stays determined when the camera moves on a
+    straight line: the rotation is the chordal mean of ``G_i R_i^T`` (both poses in OpenCV
+    camera axes), then scale and translation are least squares on the centres. Use it to
+    bring a reconstructed cloud into the ground-truth frame.
+    """
+    m = np.einsum("nij,nkj->ik", gt[:, :3, :3], est[:, :3, :3])
+    u, _, vt = np.linalg.svd(m)
+    fix = np.diag([1.0, 1.0, np.sign(np.linalg.det(u @ vt))])
+    rot = u @ fix @ vt
+    ce = est[:, :3, 3] @ rot.T
+    cg = gt[:, :3, 3]
+    ce0, cg0 = ce - ce.mean(0), cg - cg.mean(0)
+    denom = float((ce0**2).sum())
+    scale = float((ce0 * cg0).sum() / denom) if denom > 1e-300 else 1.0
+    trans = cg.mean(0) - scale * ce.mean(0)
+    return Sim3(scale, rot, trans)
+
+
+# --------------------------------------------------------------------------- clouds
+
+
+def cloud_accuracy_completeness(points: np.ndarray, reference: np.ndarray, tolerance: float) -> dict:
+    """Accuracy and completeness of a cloud ``points`` ``(N, 3)`` against ``reference`` ``(M, 3)``.
+
+    Accuracy: distances from each point to its nearest reference point (mean, median) and
+    the fraction within ``tolerance`` (precision). Completeness: the fraction of reference
+    points with a point within ``tolerance`` (recall). F-score is their harmonic mean
+    (Knapitsch et al. 2017, Tanks and Temples). Units are the reference's.
+    """
+    from scipy.spatial import cKDTree
+
+    if len(points) == 0 or len(reference) == 0:
+        return {"accuracy_mean": float("nan"), "accuracy_median": float("nan"), "precision": 0.0,
+                "completeness": 0.0, "fscore": 0.0, "tolerance": float(tolerance)}
+    d_acc, _ = cKDTree(reference).query(points, k=1, workers=-1)
+    d_com, _ = cKDTree(points).query(reference, k=1, workers=-1)
+    prec = float(np.mean(d_acc <= tolerance))
+    rec = float(np.mean(d_com <= tolerance))
+    f = 2 * prec * rec / (prec + rec) if prec + rec > 0 else 0.0
+    return {"accuracy_mean": float(d_acc.mean()), "accuracy_median": float(np.median(d_acc)),
+            "precision": prec, "completeness": rec, "fscore": float(f), "tolerance": float(tolerance)}
+
+
+def depth_agreement(points: np.ndarray, poses: np.ndarray, K: np.ndarray, depths: np.ndarray) -> np.ndarray:
+    """Relative depth error of world points ``(N, 3)`` against true depth maps.
+
+    ``poses`` ``(F, 4, 4)`` camera-to-world, ``K`` ``(3, 3)``, ``depths`` ``(F, H, W)`` z-depth
+    (0 or non-finite = no surface). For every point, in every frame where it projects onto
+    a valid pixel (nearest pixel), the error is ``|z - z_true| / z_true``; the point's error
+    is the smallest over frames (it lies on the surface seen by some frame), ``inf`` where
+    no frame sees it. Returns ``(N,)`` float64.
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    best = np.full(len(pts), np.inf)
+    h, w = depths.shape[1:]
+    for pose, dmap in zip(poses, depths):
+        w2c = np.linalg.inv(pose)
+        pc = pts @ w2c[:3, :3].T + w2c[:3, 3]
+        z = pc[:, 2]
+        ok = z > 1e-9
+        uv = pc[ok] @ K.T
+        u = np.rint(uv[:, 0] / uv[:, 2]).astype(np.int64)
+        v = np.rint(uv[:, 1] / uv[:, 2]).astype(np.int64)
+        inside = (u >= 0) & (u < w) & (v >= 0) & (v < h)
+        idx = np.flatnonzero(ok)[inside]
+        zt = dmap[v[inside], u[inside]].astype(np.float64)
+        valid = np.isfinite(zt) & (zt > 0)
+        idx, zt = idx[valid], zt[valid]
+        err = np.abs(z[idx] - zt) / zt
+        best[idx] = np.minimum(best[idx], err)
+    return best
+
+
+def backproject_depths(poses: np.ndarray, K: np.ndarray, depths: np.ndarray, stride: int = 1) -> np.ndarray:
+    """World points ``(M, 3)`` of depth maps ``(F, H, W)`` seen from ``poses`` ``(F, 4, 4)``.
+
+    ``stride`` keeps every stride-th pixel in each direction (a lighter reference cloud).
+    """
+    h, w = depths.shape[1:]
+    vv, uu = np.mgrid[0:h:stride, 0:w:stride]
+    rays = np.stack([(uu - K[0, 2]) / K[0, 0], (vv - K[1, 2]) / K[1, 1], np.ones_like(uu, float)], -1)
+    out = []
+    for pose, dmap in zip(poses, depths):
+        z = dmap[::stride, ::stride].astype(np.float64)
+        ok = np.isfinite(z) & (z > 0)
+        pc = rays[ok] * z[ok][:, None]
+        out.append(pc @ pose[:3, :3].T + pose[:3, 3])
+    return np.concatenate(out) if out else np.zeros((0, 3))
