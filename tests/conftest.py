@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from fractions import Fraction
 from pathlib import Path
 
@@ -10,7 +11,8 @@ import numpy as np
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-SUBVO = REPO.parent / "shared" / "data" / "subvo"
+# ../shared/data/subvo beside the checkout (CI lays shared/ there); MARINESNOW_SUBVO overrides.
+SUBVO = Path(os.environ.get("MARINESNOW_SUBVO", REPO.parent / "shared" / "data" / "subvo"))
 
 
 def pattern_frame(i: int, h: int = 48, w: int = 64) -> np.ndarray:

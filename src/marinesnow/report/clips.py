@@ -6,6 +6,7 @@ import json
 from fractions import Fraction
 from pathlib import Path
 
+from ..timecode import format_time
 from ..video import read_frames
 from .layout import esc, img, png_data_uri, section, table
 
@@ -38,7 +39,8 @@ def render(files: list[str], ctx) -> str:
         rows.append((KIND_TITLES.get(kind, kind).split(" ")[0].lower(), cid, Path(meta["source"]).name,
                      meta["start_hms"], meta["end_hms"], meta["frame_count"], f"{float(fps):g}",
                      f"{meta['width']}×{meta['height']}", meta["source_codec"]))
-        figs = [img(png_data_uri(im, width), f"{cid} frame {k}", f"{cid} · frame {k} · {float(k / fps):.1f} s")
+        t0 = Fraction(str(meta["first_frame_time"]))
+        figs = [img(png_data_uri(im, width), f"{cid} frame {k}", f"{cid} · frame {k} · {format_time(t0 + k / fps)}")
                 for k, im in thumbnails(sc.with_suffix(".mkv"), meta["frame_count"], fps, n)]
         strips.setdefault(kind, []).append(f'<div class="strip">{"".join(figs)}</div>')
     total = sum(r[5] for r in rows)
