@@ -1,0 +1,136 @@
+"""A torch Dataset that composes (snowy, clean) pairs on the fly from the manifest.
+
+Item ``i`` is pair ``i`` of one split of the manifest: ``(snowy, clean)`` with
+
+* ``snowy``: ``(T, 3, h, w)`` float32 in [0, 1], the T (default 5) composed frames centred on
+  the pair's frame ``j`` (neighbours ``j − r … j + r``, clamped to the sequence: the first and
+  last frames repeat at the sequence's ends);
+* ``clean``: ``(3, h, w)`` float32, the clean centre frame.
+
+Training items take a random ``crop × crop`` window and random flips, drawn from
+``SeedSequence([seed, epoch, i])`` (so workers and reruns agree; call :meth:`set_epoch`);
+test items are deterministic: the centre crop, or the whole patch if ``crop`` is None.
+
+Frames come from memory-mapped stores (:mod:`marinesnow.store`): only the cropped windows of
+the needed frames are read; no video is decoded here.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import torch
+
+from .compose import add_snow, mask_frame_index
+from .errors import UserError
+from .store import open_store
+
+
+class PairDataset(torch.utils.data.Dataset):
+    """Pairs of one split, composed on the fly.
+
+    ``pairs``/``sequences``: the manifest tables (pyarrow Tables or paths to the Parquet
+    files); ``clean``: clean clip id -> ``(N, H, W, 3)`` uint8 array; ``masks``: mask id ->
+    ``(N, h, w, 3)`` int16 array (memory maps in practice).
+    """
+
+    def __init__(self, pairs, sequences, clean: Mapping[str, np.ndarray], masks: Mapping[str, np.ndarray], *,
+                 split: str = "train", frames: int = 5, crop: int | None = None, hflip: bool = False,
+                 vflip: bool = False, train: bool | None = None, seed: int = 0):
+        if frames < 1 or frames % 2 == 0:
+            raise ValueError(f"frames must be odd and >= 1, got {frames}")
+        pairs = pq.read_table(pairs) if isinstance(pairs, (str, Path)) else pairs
+        sequences = pq.read_table(sequences) if isinstance(sequences, (str, Path)) else sequences
+        keep = np.asarray(pairs.column("split").to_numpy(zero_copy_only=False) == split)
+        self.seq_of = pairs.column("sequence").to_numpy()[keep].astype(np.int64)
+        self.frame_of = pairs.column("frame").to_numpy()[keep].astype(np.int64)
+        s = {name: sequences.column(name).to_pylist() for name in sequences.column_names}
+        self.seqs = {sid: {k: s[k][r] for k in s} for r, sid in enumerate(s["sequence"])}
+        for sid in np.unique(self.seq_of):
+            q = self.seqs[int(sid)]
+            if q["clean_clip"] not in clean:
+                raise UserError(q["clean_clip"], "clean clip of the manifest has no frame store")
+            if q["mask"] not in masks:
+                raise UserError(q["mask"], "mask of the manifest has no mask store")
+        self.clean, self.masks = clean, masks
+        self.split, self.radius, self.crop = split, frames // 2, crop
+        self.train = (split == "train") if train is None else train
+        self.hflip, self.vflip = hflip and self.train, vflip and self.train
+        self.seed, self.epoch = seed, 0
+
+    @classmethod
+    def from_summary(cls, summary: str | Path, split: str = "train", root: str | Path | None = None,
+                     **kwargs) -> "PairDataset":
+        """Open the dataset a ``summary.json`` describes (paths relative to ``root``, default cwd)."""
+        summary = Path(summary)
+        try:
+            info = json.loads(summary.read_text())
+        except FileNotFoundError:
+            raise UserError(summary, "does not exist (build it with the dataset rules)") from None
+        root = Path(root) if root is not None else Path.cwd()
+        stores = info.get("stores") or {}
+        clean = {cid: open_store(root / p, np.uint8) for cid, p in (stores.get("clean") or {}).items()}
+        masks = {}
+        for clip_id, p in (stores.get("masks") or {}).items():
+            arr = open_store(root / p, np.int16)
+            for k in range(arr.shape[0]):
+                masks[f"{clip_id}/p{k}"] = arr[k]
+        return cls(root / info["manifest"]["path"], root / info["sequence_table"]["path"], clean, masks,
+                   split=split, **kwargs)
+
+    def set_epoch(self, epoch: int) -> None:
+        """Reseed the random crops and flips for a new epoch."""
+        self.epoch = int(epoch)
+
+    def __len__(self) -> int:
+        return len(self.seq_of)
+
+    def window(self, i: int) -> tuple[int, int, int, int]:
+        """The crop of item ``i`` within its patch: ``(cx, cy, w, h)``."""
+        q = self.seqs[int(self.seq_of[i])]
+        W, H = q["width"], q["height"]
+        c = self.crop
+        if c is None or (c >= W and c >= H):
+            return 0, 0, W, H
+        cw, ch = min(c, W), min(c, H)
+        if not self.train:
+            return (W - cw) // 2, (H - ch) // 2, cw, ch
+        rng = self._rng(i)
+        return int(rng.integers(W - cw + 1)), int(rng.integers(H - ch + 1)), cw, ch
+
+    def _rng(self, i: int, stream: int = 0) -> np.random.Generator:
+        return np.random.default_rng(np.random.SeedSequence([self.seed, self.epoch, int(i), stream]))
+
+    def frames_of(self, i: int) -> tuple[np.ndarray, np.ndarray]:
+        """Item ``i`` as arrays: snowy ``(T, h, w, 3)`` uint8 and clean ``(h, w, 3)`` uint8 (no flips)."""
+        q = self.seqs[int(self.seq_of[i])]
+        j = int(self.frame_of[i])
+        cx, cy, cw, ch = self.window(i)
+        clean = self.clean[q["clean_clip"]]
+        mask = self.masks[q["mask"]]
+        x0, y0 = q["dx"] + cx, q["dy"] + cy
+        js = np.clip(np.arange(j - self.radius, j + self.radius + 1), 0, q["length"] - 1)
+        mts = mask_frame_index(js, q["mask_start"], q["mask_length"], q["continuation"])
+        snowy = np.empty((len(js), ch, cw, 3), np.uint8)
+        for k, (jj, mt) in enumerate(zip(js, mts)):
+            add_snow(clean[q["clean_start"] + jj, y0:y0 + ch, x0:x0 + cw], mask[mt, cy:cy + ch, cx:cx + cw],
+                     out=snowy[k])
+        target = np.array(clean[q["clean_start"] + j, y0:y0 + ch, x0:x0 + cw])
+        return snowy, target
+
+    def __getitem__(self, i: int) -> tuple[torch.Tensor, torch.Tensor]:
+        if not 0 <= i < len(self):
+            raise IndexError(i)
+        snowy, target = self.frames_of(i)
+        s, t = torch.from_numpy(snowy), torch.from_numpy(target)
+        if self.hflip or self.vflip:
+            hf, vf = self._rng(i, 1).random(2) < 0.5  # a stream of its own: crops stay as they are
+            dims = [d for d, on in ((2, self.hflip and hf), (1, self.vflip and vf)) if on]
+            if dims:  # flipped on uint8 in torch: far cheaper than a numpy copy of a reversed view
+                s, t = s.flip(dims), t.flip([d - 1 for d in dims])
+        return (s.permute(0, 3, 1, 2).to(torch.float32).div_(255),
+                t.permute(2, 0, 1).to(torch.float32).div_(255))

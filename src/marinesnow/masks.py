@@ -1,0 +1,203 @@
+"""Snow masks: ``M_t = I_t − I_med`` for each static patch of a snow clip, and their statistics.
+
+``I_med`` is the exact temporal median of the patch (:mod:`marinesnow.median`), rounded to
+an integer for even N (halves up; for odd N it is exact). Masks are int16, signed
+(``mode: signed``, the paper's equation) or with negative residuals clamped to 0
+(``mode: positive``), stored losslessly as one ``(P, N, h, w, 3)`` int16 ``.npy`` per clip
+(memory-mappable: the masks *are* the random-access store of the snow).
+
+Statistics per mask, from the luma ``Y(M_t) = 0.299 R + 0.587 G + 0.114 B`` of each frame:
+
+* ``snow_fraction``: fraction of pixels with ``Y > snow_threshold``;
+* ``particles``: connected components (8-neighbour) of those pixels, at least
+  ``min_particle_area`` pixels big;
+* ``leakage_rms``: RMS of ``M_t`` where nothing moves (pixels at least 2 px away from any snow
+  pixel of that frame): background that leaked into the mask, plus sensor noise (its floor).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from .errors import UserError
+from .median import median_bounds, median_integer
+from .patches import AutoSettings, analyse, check_boxes, choose_auto
+from .video import atomic_output, read_frames, write_json
+
+MODES = ("signed", "positive")
+log = logging.getLogger("marinesnow.masks")
+
+
+@dataclass(frozen=True)
+class MaskSettings:
+    """The ``masks`` config section."""
+
+    patch_size: tuple[int, int] = (183, 200)
+    max_patches: int = 3
+    mode: str = "signed"
+    memory_mb: int = 1024
+    snow_threshold: float = 12.0
+    min_particle_area: int = 1
+    analysis_frames: int = 600
+    auto: AutoSettings = AutoSettings()
+
+    @classmethod
+    def from_config(cls, d: dict | None, where: str = "masks") -> "MaskSettings":
+        d = dict(d or {})
+        mode = d.get("mode", "signed")
+        if mode not in MODES:
+            raise UserError(where, f"key 'mode': {mode!r} is not one of {', '.join(MODES)}")
+        size = tuple(int(v) for v in d.get("patch_size", (183, 200)))
+        return cls(size, int(d.get("max_patches", 3)), mode, int(d.get("memory_mb", 1024)),
+                   float(d.get("snow_threshold", 12.0)), int(d.get("min_particle_area", 1)),
+                   int(d.get("analysis_frames", 600)), AutoSettings.from_config(d.get("auto")))
+
+
+def snow_mask(frame: np.ndarray, median: np.ndarray, mode: str = "signed") -> np.ndarray:
+    """``M_t = I_t − I_med`` as int16 ``(h, w, 3)``; ``positive`` clamps negatives to 0.
+
+    ``frame``: ``(h, w, 3)`` uint8; ``median``: ``(h, w, 3)`` int16 integer median.
+    """
+    m = np.subtract(frame, median, dtype=np.int16)
+    if mode == "positive":
+        np.maximum(m, 0, out=m)
+    elif mode != "signed":
+        raise ValueError(f"mode must be one of {', '.join(MODES)}, got {mode!r}")
+    return m
+
+
+_LUMA = np.array([0.299, 0.587, 0.114], np.float32)
+
+
+def frame_statistics(mask: np.ndarray, threshold: float, min_area: int = 1) -> tuple[float, int, float]:
+    """``(snow_fraction, particles, leakage_rms)`` of one ``(h, w, 3)`` int16 mask frame."""
+    y = mask.astype(np.float32) @ _LUMA
+    snow = (y > threshold).astype(np.uint8)
+    count, _, stats, _ = cv2.connectedComponentsWithStats(snow, connectivity=8)
+    particles = int(np.count_nonzero(stats[1:, cv2.CC_STAT_AREA] >= min_area)) if count > 1 else 0
+    still = cv2.dilate(snow, np.ones((5, 5), np.uint8)) == 0
+    if still.any():
+        leak = float(np.sqrt(np.mean(mask[still].astype(np.float64) ** 2)))
+    else:
+        leak = float("nan")
+    return float(snow.mean()), particles, leak
+
+
+def mask_statistics(masks: np.ndarray, threshold: float, min_area: int = 1) -> dict:
+    """Per-frame and summary statistics of one mask sequence ``(N, h, w, 3)`` int16."""
+    frac, parts, leak = [], [], []
+    for m in masks:
+        f, p, lk = frame_statistics(m, threshold, min_area)
+        frac.append(round(f, 6))
+        parts.append(p)
+        leak.append(round(lk, 4) if math.isfinite(lk) else None)
+    finite = [v for v in leak if v is not None]
+    return {
+        "snow_fraction_mean": float(np.mean(frac)),
+        "particles_mean": float(np.mean(parts)),
+        "leakage_rms_mean": float(np.mean(finite)) if finite else None,
+        "snow_fraction": frac,
+        "particles": parts,
+        "leakage_rms": leak,
+    }
+
+
+def _crops(clip: Path, box) -> callable:
+    x, y, w, h = box
+
+    def source():
+        for f in read_frames(clip):
+            yield f.image[y:y + h, x:x + w]
+    return source
+
+
+def build_masks(clip: str | os.PathLike, sidecar: dict, patches, settings: MaskSettings,
+                out_masks: str | os.PathLike, out_info: str | os.PathLike, out_median: str | os.PathLike,
+                clip_id: str, where: str | None = None) -> dict:
+    """Find or check the patches of one snow clip, compute medians and masks, write everything.
+
+    ``patches``: ``"auto"`` or a list of ``[x, y, w, h]`` boxes. Writes ``out_masks``
+    (``(P, N, h, w, 3)`` int16 ``.npy``), ``out_median`` (``(P, h, w, 3)`` float32 ``.npy``,
+    the exact medians) and ``out_info`` (JSON: the boxes, every candidate's scores, the
+    per-mask statistics). Raises :class:`UserError` naming the clip and the box for a box out
+    of frame or not static, and when auto mode finds nothing usable.
+    """
+    clip = Path(clip)
+    where = where or f"snow_clips.{clip_id}"
+    n = int(sidecar["frame_count"])
+    W, H = int(sidecar["width"]), int(sidecar["height"])
+    step = max(1, math.ceil(n / max(1, settings.analysis_frames)))
+    # Long clips are analysed on every step-th frame: the scores are temporal statistics.
+    analysis = analyse((f.image for i, f in enumerate(read_frames(clip)) if i % step == 0), settings.auto)
+    if (analysis.width, analysis.height) != (W, H):
+        raise UserError(clip, f"frames are {analysis.width}x{analysis.height}, its sidecar says {W}x{H}")
+    if patches == "auto" or patches is None:
+        chosen, candidates = choose_auto(analysis, settings.patch_size, settings.max_patches, settings.auto, where)
+    else:
+        chosen = check_boxes(analysis, [list(map(int, b)) for b in patches], settings.auto, where)
+        candidates = chosen
+    boxes = [c.box for c in chosen]
+    w, h = boxes[0][2], boxes[0][3]
+    log.info("%s: %d patch(es) of %dx%d: %s", clip_id, len(boxes), w, h, boxes)
+
+    budget = settings.memory_mb << 20
+    medians, bounds = [], []
+    for box in boxes:
+        lo, hi = median_bounds(_crops(clip, box), budget_bytes=budget)
+        bounds.append(median_integer(lo, hi))
+        medians.append(((lo.astype(np.float32) + hi) / 2))
+
+    with atomic_output(out_masks) as tmp:
+        arr = np.lib.format.open_memmap(tmp, mode="w+", dtype=np.int16, shape=(len(boxes), n, h, w, 3))
+        t = -1
+        for t, f in enumerate(read_frames(clip)):
+            if t >= n:
+                raise UserError(clip, f"has more frames than the {n} of its sidecar")
+            for p, (x, y, _, _) in enumerate(boxes):
+                arr[p, t] = snow_mask(f.image[y:y + h, x:x + w], bounds[p], settings.mode)
+        if t + 1 != n:
+            raise UserError(clip, f"decoded {t + 1} frames, its sidecar lists {n}")
+        arr.flush()
+        stats = [mask_statistics(arr[p], settings.snow_threshold, settings.min_particle_area)
+                 for p in range(len(boxes))]
+        del arr
+    with atomic_output(out_median) as tmp:
+        np.save(tmp, np.stack(medians).astype(np.float32))
+
+    info = {
+        "clip": clip_id,
+        "source": str(clip),
+        "frame_count": n,
+        "width": W,
+        "height": H,
+        "mode": settings.mode,
+        "patch_size": [w, h],
+        "selection": "auto" if patches in ("auto", None) else "config",
+        "masks_file": str(out_masks),
+        "median_file": str(out_median),
+        "settings": {"snow_threshold": settings.snow_threshold, "min_particle_area": settings.min_particle_area,
+                     "memory_mb": settings.memory_mb, "analysis_step": step,
+                     "auto": {k: getattr(settings.auto, k) for k in settings.auto.__dataclass_fields__}},
+        "patches": [{"id": f"{clip_id}/p{i}", "index": i, "box": list(c.box), "scores": c.to_json(),
+                     "stats": s} for i, (c, s) in enumerate(zip(chosen, stats))],
+        "candidates": [c.to_json() for c in candidates],
+    }
+    write_json(out_info, info)
+    return info
+
+
+def load_info(path: str | os.PathLike) -> dict:
+    """The JSON :func:`build_masks` wrote."""
+    path = Path(path)
+    try:
+        return json.loads(path.read_text())
+    except FileNotFoundError:
+        raise UserError(path, "does not exist (run the masks rule)") from None
