@@ -11,6 +11,7 @@ configfile: "config/config.yaml"
 
 include: "workflow/rules/common.smk"
 include: "workflow/rules/clips.smk"
+include: "workflow/rules/enhance.smk"
 include: "workflow/rules/report.smk"
 
 

@@ -36,5 +36,17 @@ eval_sequences:    # enhanced and measured
 clips:
   preview: true    # an H.264 .mp4 beside every lossless FFV1 clip
 
+# ---------------------------------------------------------------- enhancement
+# Every evaluation sequence is enhanced with every method -> results/enhanced/{method}/{sequence}.mkv
+enhance:
+  methods:
+    none: {}                                   # the input itself: the baseline
+    median_spatial: {k: 5}
+    median_adaptive: {max_k: 7}
+    median_temporal: {k: 3, frames: 3}         # spatio-temporal median (Cyganek & Gongola 2018)
+    # bem: {kind: external, command: "python /opt/BEM/infer.py --input {input} --output {output}"}
+  preview: true
+  stills: 3
+
 report:
   thumbnails: 4

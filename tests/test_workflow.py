@@ -29,6 +29,9 @@ def workdir(tmp_path_factory) -> Path:
                         "b": {"recording": "pool", "start": 1, "end": 6}},
         "eval_sequences": {"e": {"recording": "rec", "start": 20, "end": 24.5}},
         "clips": {"preview": True},
+        "enhance": {"methods": {"none": {}, "median_temporal": {"k": 3, "frames": 3},
+                                "copy": {"kind": "external", "command": "cp {input} {output}"}},
+                    "stills": 2},
     }
     return copy_workflow(root / "repo", config)
 
@@ -42,6 +45,14 @@ def test_report_from_real_outputs_and_idempotent(workdir):
         meta = json.loads((workdir / f"results/clips/{kind}/{cid}.json").read_text())
         assert meta["frame_count"] == n and f">{cid}<" in report
         assert video.probe(workdir / f"results/clips/{kind}/{cid}.preview.mp4").frame_count == n
+    eval_clip = video.read_video(workdir / "results/clips/eval/e.mkv")
+    for method in ("none", "median_temporal", "copy"):
+        out = workdir / f"results/enhanced/{method}/e.mkv"
+        got = video.read_video(out)
+        assert got.shape == eval_clip.shape and video.probe(out).fps == 10
+        assert len(list((workdir / f"results/enhanced/{method}/e.stills").glob("*.png"))) == 2
+        assert f">{method}<" in report
+    assert np.array_equal(video.read_video(workdir / "results/enhanced/copy/e.mkv"), eval_clip)
     r = snakemake(workdir, "-j2", "results/report.html")
     assert "Nothing to be done" in r.stdout + r.stderr
 

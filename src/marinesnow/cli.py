@@ -39,8 +39,28 @@ def _probe(args: argparse.Namespace) -> None:
     print(json.dumps(probe(args.recording, args.fps).to_json(), indent=2))
 
 
+def _enhance(args: argparse.Namespace) -> None:
+    from pathlib import Path
+
+    from .enhance import enhance_sequence
+
+    spec = {"kind": args.method}
+    for item in args.set or []:
+        key, _, value = item.partition("=")
+        spec[key] = int(value) if value.lstrip("-").isdigit() else value
+    if args.command:
+        spec["command"] = args.command
+    out = Path(args.out)
+    stats = enhance_sequence(args.method, spec, args.input, out, out.with_suffix(".json"),
+                             checkpoint=args.checkpoint, fps=args.fps, preview=args.preview,
+                             stills_dir=out.with_suffix(".stills") if args.stills else None,
+                             stills=args.stills, progress=not args.quiet)
+    print(f"{out}: {stats['frames']} frames {stats['width']}x{stats['height']} with {args.method} "
+          f"at {stats['fps_processed']:.2f} frames/s")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="marinesnow", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog="marinesnow", description="Marine snow removal pipeline: one subcommand per stage.")
     p.add_argument("--version", action="version", version=f"marinesnow {__version__}")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
@@ -58,6 +78,21 @@ def build_parser() -> argparse.ArgumentParser:
     pr.add_argument("recording")
     pr.add_argument("--fps", type=float, help="frame rate of a frame folder")
     pr.set_defaults(func=_probe)
+
+    en = sub.add_parser("enhance", help="enhance a video (clip, recording or frame folder) with one method")
+    en.add_argument("input")
+    en.add_argument("--out", required=True, help="output video (.mkv, FFV1); stats .json beside it")
+    en.add_argument("--method", required=True,
+                    choices=["none", "median_spatial", "median_adaptive", "median_temporal", "model", "external"])
+    en.add_argument("--set", action="append", metavar="KEY=VALUE",
+                    help="method setting, e.g. k=5, max_k=7, frames=3, tile=512, overlap=32")
+    en.add_argument("--checkpoint", help="model: the trained model.pt")
+    en.add_argument("--command", help="external: command with {input} and {output}")
+    en.add_argument("--fps", type=float, help="frame rate of a frame folder")
+    en.add_argument("--preview", help="also write an H.264 preview to this .mp4")
+    en.add_argument("--stills", type=int, default=0, help="PNG stills to write beside the output")
+    en.add_argument("-q", "--quiet", action="store_true")
+    en.set_defaults(func=_enhance)
 
     for module in _STAGE_CLIS:
         module.add_parser(sub)

@@ -15,6 +15,7 @@ Methods (``kind`` in the config): ``none``, ``median_spatial``, ``median_adaptiv
 from __future__ import annotations
 
 import collections
+import contextlib
 import logging
 import shlex
 import subprocess
@@ -224,3 +225,43 @@ def run_external(command: str, source: str | Path, out: str | Path, fps=None, na
     seconds = time.perf_counter() - t0
     return {"frames": info.frame_count, "width": info.width, "height": info.height, "fps": str(info.fps),
             "seconds": seconds, "fps_processed": info.frame_count / seconds}
+
+
+def _extras(video_path: Path, fps, preview: str | Path | None, stills_dir: str | Path | None,
+            stills: int) -> None:
+    """H.264 preview and PNG stills of a finished video (for methods that wrote it themselves)."""
+    info = probe(video_path, fps)
+    keep = set(_stills_at(info.frame_count, stills)) if stills_dir else set()
+    picked = {}
+    with contextlib.ExitStack() as stack:
+        w = stack.enter_context(VideoWriter(preview, info.fps, "h264")) if preview is not None else None
+        for f in read_frames(video_path):
+            if w is not None:
+                w.write(f.image)
+            if f.index in keep:
+                picked[f.index] = f.image
+    if stills_dir is not None:
+        _write_stills(Path(stills_dir), picked)
+
+
+def enhance_sequence(name: str, spec: dict, source: str | Path, out: str | Path, stats_path: str | Path,
+                     checkpoint: str | None = None, fps=None, preview=None, stills_dir=None,
+                     stills: int = 3, progress: bool = True) -> dict:
+    """Enhance one sequence with the configured method ``name`` and write its stats JSON."""
+    from .video import write_json
+
+    spec = dict(spec)
+    kind = spec.get("kind", name)
+    if checkpoint is not None:
+        spec["checkpoint"] = checkpoint
+    if kind == "external":
+        if "command" not in spec:
+            raise UserError(f"enhance.methods.{name}", "an external method needs 'command'")
+        stats = run_external(spec["command"], source, out, fps=fps, name=name)
+        _extras(Path(out), fps, preview, stills_dir, stills)
+    else:
+        stats = enhance_video(source, out, make_method(name, spec), fps=fps, preview=preview,
+                              stills_dir=stills_dir, stills=stills, progress=progress)
+    stats.update(method=name, kind=kind, source=str(source), settings=spec)
+    write_json(stats_path, stats)
+    return stats

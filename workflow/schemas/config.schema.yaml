@@ -107,7 +107,45 @@ properties:
   masks: {type: object}
   dataset: {type: object}
   train: {type: object}
-  enhance: {type: object}
+  enhance:
+    type: object
+    default: {}
+    additionalProperties: false
+    properties:
+      methods:
+        type: object
+        description: >
+          method id -> settings; every evaluation sequence is enhanced with every method into
+          results/enhanced/{id}/{sequence}.mkv. 'kind' defaults to the id.
+        default: {none: {}}
+        minProperties: 1
+        propertyNames: {$ref: "#/$defs/id"}
+        additionalProperties:
+          type: object
+          additionalProperties: false
+          properties:
+            kind:
+              enum: [none, median_spatial, median_adaptive, median_temporal, model, external]
+            k: {type: integer, minimum: 3, description: "window size (odd) of the median filters"}
+            max_k: {type: integer, minimum: 3, description: "largest window of median_adaptive (odd)"}
+            frames: {type: integer, minimum: 1, description: "temporal window of median_temporal (odd)"}
+            checkpoint: {type: string, description: "model: the trained model.pt"}
+            tile: {type: integer, minimum: 32, description: "model: tile size in pixels"}
+            overlap: {type: integer, minimum: 0, description: "model: tile overlap in pixels (>= 32 recommended)"}
+            batch: {type: integer, minimum: 1, description: "model: tiles per forward pass"}
+            device: {type: string, description: "model: cpu, cuda, cuda:1 ... (default: cuda if available)"}
+            command:
+              type: string
+              description: "external: shell command with {input} and {output} placeholders"
+      preview:
+        type: boolean
+        default: true
+        description: also write an H.264 preview of every enhanced video
+      stills:
+        type: integer
+        minimum: 0
+        default: 3
+        description: PNG stills per enhanced video
   metrics: {type: object}
 
   report:

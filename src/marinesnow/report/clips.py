@@ -44,7 +44,8 @@ def render(files: list[str], ctx) -> str:
                 for k, im in thumbnails(sc.with_suffix(".mkv"), meta["frame_count"], fps, n)]
         strips.setdefault(kind, []).append(f'<div class="strip">{"".join(figs)}</div>')
     total = sum(r[5] for r in rows)
-    body = [f'<p class="note">{len(rows)} clips, {total} frames, cut frame-exact from the recordings '
+    plural = "s" if len(rows) != 1 else ""
+    body = [f'<p class="note">{len(rows)} clip{plural}, {total} frames, cut frame-exact from the recordings '
             f"and stored losslessly (FFV1). Times are [start, end): a clip holds the frames with "
             f"start ≤ t &lt; end.</p>",
             table(["kind", "clip", "recording", "start", "end", "frames", "fps", "size", "source codec"],

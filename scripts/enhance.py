@@ -1,0 +1,11 @@
+"""Rule `enhance`: one evaluation sequence through one method (see workflow/rules/enhance.smk)."""
+from marinesnow import logs
+from marinesnow.enhance import enhance_sequence
+
+with logs.rule(snakemake) as log:
+    out = snakemake.output
+    stats = enhance_sequence(snakemake.wildcards.method, dict(snakemake.params.method), snakemake.input.video,
+                             out.video, out.stats, checkpoint=snakemake.input.get("checkpoint"),
+                             preview=out.get("preview"), stills_dir=out.get("stills"),
+                             stills=snakemake.params.stills)
+    log.info("%s: %d frames at %.2f fps", out.video, stats["frames"], stats["fps_processed"])

@@ -1,0 +1,54 @@
+# Stage: enhance every evaluation sequence with every configured method.
+
+ENHANCE = config["enhance"]
+METHODS = ENHANCE["methods"]
+
+
+def method_kind(method):
+    return METHODS[method].get("kind", method)
+
+
+def enhance_inputs(wildcards):
+    inputs = {"video": f"results/clips/eval/{wildcards.sequence}.mkv"}
+    if method_kind(wildcards.method) == "model":
+        inputs["checkpoint"] = METHODS[wildcards.method].get("checkpoint", "results/train/model.pt")
+    return inputs
+
+
+def enhanced_videos():
+    return expand("results/enhanced/{method}/{sequence}.mkv", method=METHODS,
+                  sequence=config["eval_sequences"])
+
+
+def _enhance_outputs():
+    out = {"video": "results/enhanced/{method}/{sequence}.mkv",
+           "stats": "results/enhanced/{method}/{sequence}.json"}
+    if ENHANCE["preview"]:
+        out["preview"] = "results/enhanced/{method}/{sequence}.preview.mp4"
+    if ENHANCE["stills"]:
+        out["stills"] = directory("results/enhanced/{method}/{sequence}.stills")
+    return out
+
+
+rule enhance:
+    input:
+        unpack(enhance_inputs),
+    output:
+        **_enhance_outputs(),
+    params:
+        method=lambda wc: {"kind": method_kind(wc.method), **METHODS[wc.method]},
+        stills=ENHANCE["stills"],
+    log:
+        "results/logs/enhance/{method}/{sequence}.log",
+    wildcard_constraints:
+        method="|".join(METHODS),
+        sequence="|".join(config["eval_sequences"]) or "NONE",
+    resources:
+        mem_mb=4000,
+        runtime=120,
+        gpu=lambda wc: 1 if method_kind(wc.method) == "model" else 0,
+    script:
+        "../../scripts/enhance.py"
+
+
+REPORT_SECTIONS["enhance"] = [f.replace(".mkv", ".json") for f in enhanced_videos()]
