@@ -11,6 +11,8 @@ configfile: "config/config.yaml"
 
 include: "workflow/rules/common.smk"
 include: "workflow/rules/clips.smk"
+include: "workflow/rules/masks.smk"
+include: "workflow/rules/dataset.smk"
 include: "workflow/rules/enhance.smk"
 include: "workflow/rules/report.smk"
 

@@ -33,6 +33,28 @@ eval_sequences:    # enhanced and measured
   eval_heavy: {recording: eval_heavy, start: 0, end: 10}
   eval_light: {recording: eval_light, start: 0, end: 10}
 
+# ---------------------------------------------------------------- snow masks
+masks:
+  patch_size: [183, 200]   # [w, h]: the paper's 550x600 at 1920x1080, scaled to the 640x360 demo
+  max_patches: 3
+  mode: signed             # M_t = I_t - I_med (the paper); 'positive' clamps negative residuals
+  memory_mb: 512
+  snow_threshold: 12
+  min_particle_area: 1
+  auto: {scale: 4, stride: 16, delta: 10, max_change: 2.0, max_drift: 3.0, max_moving: 0.02,
+         max_dark: 0.01, min_snow: 0.0005}
+
+# ---------------------------------------------------------------- paired dataset
+dataset:
+  frames: 5
+  mask_continuation: pingpong
+  splits:
+    train: {sequences: 24, length: 40}
+    test: {sequences: 2, length: 40}
+  holdout: {clean: [survey_c], masks: []}
+  augment: {crop: 128, hflip: true, vflip: false}
+  test_crop: null
+
 clips:
   preview: true    # an H.264 .mp4 beside every lossless FFV1 clip
 

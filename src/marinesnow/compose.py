@@ -20,6 +20,7 @@ from __future__ import annotations
 from collections.abc import Sequence as Seq
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 CONTINUATIONS = ("pingpong", "loop", "none")
@@ -110,6 +111,12 @@ def add_snow(clean: np.ndarray, mask: np.ndarray, out: np.ndarray | None = None)
     """``clip(clean + mask, 0, 255)`` as uint8; ``clean`` uint8, ``mask`` int16, same shape."""
     if clean.shape != mask.shape:
         raise ValueError(f"clean {clean.shape} and mask {mask.shape} differ in shape")
+    if clean.ndim == 3 and clean.shape[2] <= 4 and clean.dtype == np.uint8 and mask.dtype == np.int16:
+        # OpenCV's saturating mixed-type add is the same arithmetic in one pass (1.6x numpy's
+        # add + clip + cast, which the Dataset's rate depends on).
+        if out is None:
+            out = np.empty(clean.shape, np.uint8)
+        return cv2.add(clean, mask, dst=out, dtype=cv2.CV_8U)
     s = np.add(clean, mask, dtype=np.int16)
     np.clip(s, 0, 255, out=s)
     if out is None:

@@ -134,3 +134,61 @@ class PairDataset(torch.utils.data.Dataset):
                 s, t = s.flip(dims), t.flip([d - 1 for d in dims])
         return (s.permute(0, 3, 1, 2).to(torch.float32).div_(255),
                 t.permute(2, 0, 1).to(torch.float32).div_(255))
+
+
+def materialize(summary: str | Path, split: str, out: str | Path, crop: int | None = None,
+                limit: int | None = None, root: str | Path | None = None, progress: bool = False) -> int:
+    """Write the pairs of ``split`` as PNG files; return how many.
+
+    Layout: ``out/<sequence>/snowy/<frame>.png`` and ``out/<sequence>/clean/<frame>.png``
+    (sequence and frame numbers zero-padded), plus ``out/pairs.csv`` listing every pair's
+    manifest row. Deterministic (no flips; the centre crop if ``crop``). ``out`` is written
+    under a temporary name and renamed at the end; it must not exist yet.
+    """
+    import csv
+    import os
+    import shutil
+
+    import cv2
+
+    out = Path(out)
+    if out.exists() and any(out.iterdir()):
+        raise UserError(out, "exists and is not empty; remove it or choose another output folder")
+    ds = PairDataset.from_summary(summary, split=split, root=root, frames=1, crop=crop, train=False)
+    n = len(ds) if limit is None else min(limit, len(ds))
+    tmp = out.with_name(f".{out.name}.tmp{os.getpid()}")
+    shutil.rmtree(tmp, ignore_errors=True)
+    bar = None
+    if progress:
+        from tqdm import tqdm
+        bar = tqdm(total=n, unit="pair", desc=str(out), mininterval=1.0)
+    try:
+        tmp.mkdir(parents=True)
+        rows = []
+        for i in range(n):
+            snowy, clean = ds.frames_of(i)
+            seq, j = int(ds.seq_of[i]), int(ds.frame_of[i])
+            q = ds.seqs[seq]
+            d = tmp / f"{seq:04d}"
+            for kind, im in (("snowy", snowy[0]), ("clean", clean)):
+                (d / kind).mkdir(parents=True, exist_ok=True)
+                if not cv2.imwrite(str(d / kind / f"{j:05d}.png"), np.ascontiguousarray(im[:, :, ::-1])):
+                    raise UserError(d / kind, "cannot write PNG files here")
+            rows.append([split, seq, j, q["clean_clip"], q["clean_start"] + j, q["mask"],
+                         mask_frame_index(j, q["mask_start"], q["mask_length"], q["continuation"]), q["dx"], q["dy"],
+                         f"{seq:04d}/snowy/{j:05d}.png", f"{seq:04d}/clean/{j:05d}.png"])
+            if bar is not None:
+                bar.update()
+        with open(tmp / "pairs.csv", "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(["split", "sequence", "frame", "clean_clip", "clean_frame", "mask", "mask_frame", "dx", "dy",
+                        "snowy", "clean"])
+            w.writerows(rows)
+        if out.exists():
+            out.rmdir()
+        os.replace(tmp, out)
+    finally:
+        if bar is not None:
+            bar.close()
+        shutil.rmtree(tmp, ignore_errors=True)
+    return n

@@ -253,3 +253,37 @@ def mask_metas_from_info(clip_id: str, info: dict) -> list[ClipMeta]:
     n = int(info["frame_count"])
     return [ClipMeta(mask_id(clip_id, i), n, int(p["box"][2]), int(p["box"][3]))
             for i, p in enumerate(info["patches"])]
+
+
+def build_dataset_manifest(clean_sidecars: dict, mask_infos: dict, dataset_cfg: dict, seed: int, stores: dict,
+                           pairs_path, sequences_path, summary_path) -> dict:
+    """The workflow's entry: metadata from files, then :func:`build_manifest`.
+
+    ``clean_sidecars``: clean clip id -> its clip sidecar JSON; ``mask_infos``: snow clip id ->
+    the masks stage's ``info.json``; ``stores``: ``{"clean": {id: npy}, "masks": {clip: npy}}``
+    (recorded in the summary for :meth:`marinesnow.data.PairDataset.from_summary`).
+    """
+    clean = [clean_meta_from_sidecar(cid, _read_json(p)) for cid, p in clean_sidecars.items()]
+    masks, stats = [], {}
+    for clip_id, p in mask_infos.items():
+        info = _read_json(p)
+        masks += mask_metas_from_info(clip_id, info)
+        for patch in info["patches"]:
+            s = patch["stats"]
+            stats[patch["id"]] = {"box": patch["box"], "frames": info["frame_count"], "mode": info["mode"],
+                                  "snow_fraction_mean": s["snow_fraction_mean"],
+                                  "particles_mean": s["particles_mean"],
+                                  "leakage_rms_mean": s["leakage_rms_mean"]}
+    spec = DatasetSpec.from_config(dataset_cfg, seed)
+    extra = {"stores": stores, "mask_stats": stats, "dataset_config": dataset_cfg}
+    return build_manifest(clean, masks, spec, pairs_path, sequences_path, summary_path, extra=extra)
+
+
+def _read_json(path) -> dict:
+    path = Path(path)
+    try:
+        return json.loads(path.read_text())
+    except FileNotFoundError:
+        raise UserError(path, "does not exist") from None
+    except json.JSONDecodeError as err:
+        raise UserError(path, f"is not valid JSON ({err.msg}, line {err.lineno})") from None

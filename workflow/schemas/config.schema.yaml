@@ -104,8 +104,131 @@ properties:
         default: true
         description: also write an H.264 preview beside each lossless clip
 
-  masks: {type: object}
-  dataset: {type: object}
+  # ------------------------------------------------ masks (owner: dataset stage)
+  masks:
+    type: object
+    default: {}
+    additionalProperties: false
+    description: snow masks M_t = I_t - I_med from the static patches of the snow clips
+    properties:
+      patch_size:
+        type: array
+        items: {type: integer, minimum: 8}
+        minItems: 2
+        maxItems: 2
+        default: [183, 200]
+        description: "[w, h] of the windows 'auto' searches for (the paper: 550x600 at 1920x1080)"
+      max_patches:
+        type: integer
+        minimum: 1
+        default: 3
+        description: "'auto' keeps at most this many non-overlapping windows per snow clip"
+      mode:
+        enum: [signed, positive]
+        default: signed
+        description: "signed: M_t = I_t - I_med (the paper); positive: negative residuals clamped to 0"
+      memory_mb:
+        type: integer
+        minimum: 16
+        default: 1024
+        description: memory budget of the temporal median (larger stacks are processed in row bands)
+      snow_threshold:
+        type: number
+        minimum: 0
+        default: 12
+        description: grey levels; a mask pixel whose luma exceeds this counts as snow (statistics)
+      min_particle_area:
+        type: integer
+        minimum: 1
+        default: 1
+        description: pixels; smaller connected components are not counted as particles
+      analysis_frames:
+        type: integer
+        minimum: 3
+        default: 600
+        description: the patch search looks at every k-th frame so that at most this many are analysed
+      auto:
+        type: object
+        default: {}
+        additionalProperties: false
+        description: the static-patch search (also checks configured boxes)
+        properties:
+          scale: {type: integer, minimum: 1, default: 4, description: analysis at 1/scale resolution, grey}
+          stride: {type: integer, minimum: 1, default: 16, description: pixels between candidate windows}
+          delta: {type: number, minimum: 0, default: 10, description: grey levels above/below the median that count as snow/dark}
+          max_change: {type: number, minimum: 0, default: 2.0, description: "grey levels: a pixel moves if its temporal MAD exceeds this"}
+          max_drift: {type: number, minimum: 0, default: 3.0, description: "grey levels: ... or if a third of the clip's median differs by more"}
+          max_moving: {type: number, minimum: 0, maximum: 1, default: 0.02, description: largest fraction of moving pixels in a static window}
+          max_dark: {type: number, minimum: 0, maximum: 1, default: 0.01, description: largest fraction of pixel-frames darker than the median by delta (foreground)}
+          min_snow: {type: number, minimum: 0, maximum: 1, default: 0.0005, description: least fraction of pixel-frames brighter by delta (the window must hold snow)}
+
+  # ------------------------------------------------ dataset (owner: dataset stage)
+  dataset:
+    type: object
+    default: {}
+    additionalProperties: false
+    description: the seeded composition plan (manifest) and the on-the-fly pair dataset
+    properties:
+      seed:
+        type: [integer, "null"]
+        default: null
+        description: seed of the composition plan; null uses the top-level seed
+      frames:
+        type: integer
+        minimum: 1
+        default: 5
+        description: snowy frames per item, centred on the pair's frame (odd)
+      mask_continuation:
+        enum: [pingpong, loop, none]
+        default: pingpong
+        description: how a mask sequence shorter than a sequence continues (none forbids such masks)
+      splits:
+        type: object
+        default: {}
+        additionalProperties: false
+        properties:
+          train:
+            type: object
+            default: {}
+            additionalProperties: false
+            properties:
+              sequences: {type: integer, minimum: 0, default: 24, description: number of sequences}
+              length: {type: integer, minimum: 1, default: 40, description: frames (pairs) per sequence}
+          test:
+            type: object
+            default: {}
+            additionalProperties: false
+            properties:
+              sequences: {type: integer, minimum: 0, default: 2}
+              length: {type: integer, minimum: 1, default: 40}
+      holdout:
+        type: object
+        default: {}
+        additionalProperties: false
+        description: clips used only by the test split (empty lists - both splits draw from all)
+        properties:
+          clean: {type: array, items: {type: string}, default: [], description: clean clip ids}
+          masks: {type: array, items: {type: string}, default: [], description: "snow clip ids, or mask ids '<clip>/p<k>'"}
+      augment:
+        type: object
+        default: {}
+        additionalProperties: false
+        description: training items
+        properties:
+          crop: {type: [integer, "null"], minimum: 8, default: 128, description: "random crop side (the paper: 512); null - the whole pair"}
+          hflip: {type: boolean, default: true}
+          vflip: {type: boolean, default: false}
+      test_crop:
+        type: [integer, "null"]
+        minimum: 8
+        default: null
+        description: centre crop of test items; null - the whole pair
+      report_examples:
+        type: integer
+        minimum: 1
+        maximum: 8
+        default: 3
+        description: rows of (mask | clean | composed) examples in the report
   train: {type: object}
   enhance:
     type: object
