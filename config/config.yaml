@@ -35,7 +35,7 @@ eval_sequences:    # enhanced and measured
 
 # ---------------------------------------------------------------- snow masks
 masks:
-  patch_size: [183, 200]   # [w, h]: the paper's 550x600 at 1920x1080, scaled to the 640x360 demo
+  patch_size: [183, 200]   # [w, h]: the paper's 550x600 at 2048x1080, scaled 1/3 for the 640x360 demo
   max_patches: 3
   mode: signed             # M_t = I_t - I_med (the paper); 'positive' clamps negative residuals
   memory_mb: 512

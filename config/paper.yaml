@@ -12,13 +12,13 @@
 seed: 0
 
 recordings:
-  survey_1: {path: data/paper/survey_1.mp4}     # minimal-snow survey footage (1920x1080, 30 fps)
+  survey_1: {path: data/paper/survey_1.mp4}     # minimal-snow survey footage (2048x1080, 25 fps)
   survey_2: {path: data/paper/survey_2.mp4}
   survey_3: {path: data/paper/survey_3.mp4}
   hover_1: {path: data/paper/hover_1.mp4}       # static camera in heavy snow
   hover_2: {path: data/paper/hover_2.mp4}
 
-# Ten clean clips of 20 s (600 frames at 30 fps): sequences of 280 frames start anywhere in them.
+# Ten clean clips of 20 s (500 frames at 25 fps): sequences of 280 frames start anywhere in them.
 clean_clips:
   survey_1a: {recording: survey_1, start: "00:00:00.000", end: "00:00:20.000"}
   survey_1b: {recording: survey_1, start: "00:01:00.000", end: "00:01:20.000"}
@@ -31,13 +31,13 @@ clean_clips:
   survey_3a: {recording: survey_3, start: "00:00:00.000", end: "00:00:20.000"}   # test only
   survey_3b: {recording: survey_3, start: "00:01:00.000", end: "00:01:20.000"}   # test only
 
-# Snow: 10 s static clips (300 frames), two 550x600 patches each (boxes: x, y, w, h).
+# Snow: 12 s static clips (300 frames), two 550x600 patches each (boxes: x, y, w, h).
 snow_clips:
-  hover_1a: {recording: hover_1, start: 0, end: 10, patches: [[100, 200, 550, 600], [1200, 240, 550, 600]]}
-  hover_1b: {recording: hover_1, start: 60, end: 70, patches: [[100, 200, 550, 600], [1200, 240, 550, 600]]}
-  hover_1c: {recording: hover_1, start: 120, end: 130, patches: [[100, 200, 550, 600], [1200, 240, 550, 600]]}
-  hover_2a: {recording: hover_2, start: 0, end: 10, patches: auto}
-  hover_2b: {recording: hover_2, start: 60, end: 70, patches: auto}   # test only
+  hover_1a: {recording: hover_1, start: 0, end: 12, patches: [[100, 200, 550, 600], [1300, 240, 550, 600]]}
+  hover_1b: {recording: hover_1, start: 60, end: 72, patches: [[100, 200, 550, 600], [1300, 240, 550, 600]]}
+  hover_1c: {recording: hover_1, start: 120, end: 132, patches: [[100, 200, 550, 600], [1300, 240, 550, 600]]}
+  hover_2a: {recording: hover_2, start: 0, end: 12, patches: auto}
+  hover_2b: {recording: hover_2, start: 60, end: 72, patches: auto}   # test only
 
 eval_sequences: {}
 

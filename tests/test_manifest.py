@@ -99,8 +99,8 @@ def test_impossible_configs_are_user_errors():
 
 # ----------------------------------------------------------------------------- paper scale
 
-PAPER_FPS = 30            # the paper's footage, as config/paper.yaml describes it
-PAPER_SIZE = (1920, 1080)
+PAPER_FPS = 25            # the paper's footage, as config/paper.yaml describes it
+PAPER_SIZE = (2048, 1080)
 
 
 def paper_metadata(cfg):
@@ -135,4 +135,4 @@ def test_paper_scale_manifest_from_metadata(tmp_path):
     mf = t.column("mask_frame").to_numpy()
     assert (cf >= 0).all() and (cf < np.array([nframes[c] for c in t.column("clean_clip").to_pylist()])).all()
     assert (mf >= 0).all() and (mf < np.array([nframes[m] for m in t.column("mask").to_pylist()])).all()
-    assert (t.column("dx").to_numpy() <= 1920 - 550).all() and (t.column("dy").to_numpy() <= 1080 - 600).all()
+    assert (t.column("dx").to_numpy() <= 2048 - 550).all() and (t.column("dy").to_numpy() <= 1080 - 600).all()

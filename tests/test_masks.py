@@ -117,6 +117,19 @@ def test_masks_recover_background_and_count_particles(tmp_path):
     assert saved["patches"][0]["id"] == "snow_a/p0"
 
 
+def test_streamed_median_under_a_small_budget_gives_the_same_masks(tmp_path):
+    frames, _, _ = make_scene(n=41)
+    clip, side = write_clip(tmp_path, frames)
+    box = [[4, 4, 120, 56]]
+    build_masks(clip, side, box, SETTINGS, tmp_path / "a.npy", tmp_path / "a.json", tmp_path / "am.npy", "c")
+    small = MaskSettings(**{**SETTINGS.__dict__, "memory_mb": 1})  # 1 MiB < 2 x the 827 kB stack: streamed
+    build_masks(clip, side, box, small, tmp_path / "b.npy", tmp_path / "b.json", tmp_path / "bm.npy", "c")
+    assert np.array_equal(np.load(tmp_path / "a.npy"), np.load(tmp_path / "b.npy"))
+    assert np.array_equal(np.load(tmp_path / "am.npy"), np.load(tmp_path / "bm.npy"))
+    ref = np.median(frames[:, 4:60, 4:124], axis=0)
+    assert np.array_equal(np.load(tmp_path / "bm.npy")[0], ref.astype(np.float32))
+
+
 def test_positive_mode(tmp_path):
     frames, _, _ = make_scene(n=9)
     clip, side = write_clip(tmp_path, frames)

@@ -74,6 +74,11 @@ def test_streamed_source_never_holds_the_stack(n):
     assert np.array_equal(got, expected)
     assert len(bands) > 3
     assert peak < budget + 4 * np.prod(shape) * 8, f"peak {peak} bytes, budget {budget}"
+    assert np.array_equal(median_frame(source, budget_bytes=budget, frame_count=n), expected)
+    with pytest.raises(ValueError, match="expected"):
+        median_frame(source, budget_bytes=budget, frame_count=n + 1)
+    with pytest.raises(ValueError, match="more than"):
+        median_frame(source, budget_bytes=budget, frame_count=n - 1)
 
 
 def test_tight_budget_one_row_chunks():

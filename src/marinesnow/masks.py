@@ -150,10 +150,24 @@ def build_masks(clip: str | os.PathLike, sidecar: dict, patches, settings: MaskS
 
     budget = settings.memory_mb << 20
     medians, bounds = [], []
-    for box in boxes:
-        lo, hi = median_bounds(_crops(clip, box), budget_bytes=budget)
+    if len(boxes) * n * h * w * 3 <= budget // 2:
+        # All patch stacks fit (with room for the median's scratch): decode once.
+        stacks = np.empty((len(boxes), n, h, w, 3), np.uint8)
+        for t, f in enumerate(read_frames(clip)):
+            if t >= n:
+                raise UserError(clip, f"has more frames than the {n} of its sidecar")
+            for p, (x, y, _, _) in enumerate(boxes):
+                stacks[p, t] = f.image[y:y + h, x:x + w]
+        if t + 1 != n:
+            raise UserError(clip, f"decoded {t + 1} frames, its sidecar lists {n}")
+        pairs = [median_bounds(stacks[p]) for p in range(len(boxes))]
+        del stacks
+    else:
+        # Streamed: each patch's frames are decoded once per band of rows that fits the budget.
+        pairs = [median_bounds(_crops(clip, box), budget_bytes=budget, frame_count=n) for box in boxes]
+    for lo, hi in pairs:
         bounds.append(median_integer(lo, hi))
-        medians.append(((lo.astype(np.float32) + hi) / 2))
+        medians.append((lo.astype(np.float32) + hi) / 2)
 
     with atomic_output(out_masks) as tmp:
         arr = np.lib.format.open_memmap(tmp, mode="w+", dtype=np.int16, shape=(len(boxes), n, h, w, 3))

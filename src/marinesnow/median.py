@@ -32,7 +32,8 @@ FrameSource = Callable[[], Iterable[np.ndarray]]
 
 
 def median_bounds(frames: np.ndarray | FrameSource, budget_bytes: int = 1 << 30,
-                  progress: Callable[[int], None] | None = None) -> tuple[np.ndarray, np.ndarray]:
+                  progress: Callable[[int], None] | None = None,
+                  frame_count: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The two middle order statistics of every pixel: ``(lo, hi)``, each ``(H, ...)`` uint8.
 
     ``lo`` is the ⌊(N−1)/2⌋-th smallest value (0-based) and ``hi`` the ⌊N/2⌋-th, so for odd N
@@ -45,9 +46,12 @@ def median_bounds(frames: np.ndarray | FrameSource, budget_bytes: int = 1 << 30,
 
     Raises ``ValueError`` for non-uint8 input, an empty stack, frames of different shapes, or
     a budget smaller than one row of all N frames.
+
+    For a source, ``frame_count`` (if known) saves the pass that would otherwise count the
+    frames; a source that then yields another number of frames is an error.
     """
     if callable(frames) and not isinstance(frames, np.ndarray):
-        return _median_bounds_stream(frames, budget_bytes, progress)
+        return _median_bounds_stream(frames, budget_bytes, progress, frame_count)
     stack = np.asarray(frames) if not isinstance(frames, np.ndarray) else frames
     if stack.dtype != np.uint8:
         raise ValueError(f"frames must be uint8, got {stack.dtype}")
@@ -78,13 +82,13 @@ def median_bounds(frames: np.ndarray | FrameSource, budget_bytes: int = 1 << 30,
 
 
 def median_frame(frames: np.ndarray | FrameSource, budget_bytes: int = 1 << 30,
-                 progress: Callable[[int], None] | None = None) -> np.ndarray:
+                 progress: Callable[[int], None] | None = None, frame_count: int | None = None) -> np.ndarray:
     """The temporal median ``(H, ...)`` float64, equal to ``numpy.median(frames, axis=0)``.
 
     For even N it is the mean of the two middle values (a whole or half integer, exact in
     float64). Arguments as for :func:`median_bounds`.
     """
-    lo, hi = median_bounds(frames, budget_bytes, progress)
+    lo, hi = median_bounds(frames, budget_bytes, progress, frame_count)
     return (lo.astype(np.float64) + hi) / 2
 
 
@@ -193,39 +197,42 @@ def stack_bytes(n: int, shape: tuple[int, ...]) -> int:
     return n * math.prod(shape)
 
 
-def _median_bounds_stream(source: FrameSource, budget_bytes: int,
-                          progress: Callable[[int], None] | None) -> tuple[np.ndarray, np.ndarray]:
-    # First pass: depth and shape only (frames are not kept).
-    n, shape = 0, None
-    for f in source():
-        f = np.asarray(f)
-        if shape is None:
-            shape = f.shape
-            dtype = f.dtype
-        elif f.shape != shape:
-            raise ValueError(f"frame {n} has shape {f.shape}, earlier frames {shape}")
-        n += 1
+def _median_bounds_stream(source: FrameSource, budget_bytes: int, progress: Callable[[int], None] | None,
+                          frame_count: int | None) -> tuple[np.ndarray, np.ndarray]:
+    if frame_count is None:
+        # A pass for the depth only (frames are not kept).
+        frame_count = sum(1 for _ in source())
+    n = int(frame_count)
     if n == 0:
         raise ValueError("the frame source yielded no frames")
-    if dtype != np.uint8 or len(shape) < 1:
-        raise ValueError(f"frames must be uint8 (H, ...) arrays, got {dtype} {shape}")
-    h = shape[0]
-    row_bytes = math.prod(shape[1:])
-    rows, work = _plan(n, h, row_bytes, budget_bytes)
-    lo = np.empty(shape, np.uint8)
-    hi = np.empty(shape, np.uint8)
-    buf = np.empty((n, rows) + tuple(shape[1:]), np.uint8)
-    for r0 in range(0, h, rows):
-        r1 = min(h, r0 + rows)
-        band = buf[:, : r1 - r0]
+    shape = rows = work = lo = hi = buf = None
+    r0 = 0
+    while shape is None or r0 < shape[0]:
         i = -1
         for i, f in enumerate(source()):
-            if i >= n or np.shape(f) != shape:
-                raise ValueError("the frame source changed between passes (frame count or shape)")
-            band[i] = f[r0:r1]
+            if shape is None:  # the first frame of the first band pass fixes the plan
+                f = np.asarray(f)
+                if f.dtype != np.uint8 or f.ndim < 1:
+                    raise ValueError(f"frames must be uint8 (H, ...) arrays, got {f.dtype} {f.shape}")
+                shape = f.shape
+                rows, work = _plan(n, shape[0], math.prod(shape[1:]), budget_bytes)
+                lo = np.empty(shape, np.uint8)
+                hi = np.empty(shape, np.uint8)
+                buf = np.empty((n, rows) + tuple(shape[1:]), np.uint8)
+            if i >= n:
+                raise ValueError(f"the frame source yielded more than {n} frames")
+            if np.shape(f) != shape:
+                raise ValueError(f"frame {i} has shape {np.shape(f)}, earlier frames {shape}")
+            r1 = min(shape[0], r0 + rows)
+            buf[i, : r1 - r0] = f[r0:r1]
+        if shape is None:
+            raise ValueError("the frame source yielded no frames")
         if i + 1 != n:
-            raise ValueError(f"the frame source yielded {i + 1} frames, earlier {n}")
+            raise ValueError(f"the frame source yielded {i + 1} frames, expected {n}")
+        r1 = min(shape[0], r0 + rows)
+        band = buf[:, : r1 - r0]
         _select(band.reshape(n, -1), lo[r0:r1].reshape(-1), hi[r0:r1].reshape(-1), work)
         if progress is not None:
             progress(r1 - r0)
+        r0 = r1
     return lo, hi

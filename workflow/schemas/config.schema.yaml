@@ -117,7 +117,7 @@ properties:
         minItems: 2
         maxItems: 2
         default: [183, 200]
-        description: "[w, h] of the windows 'auto' searches for (the paper: 550x600 at 1920x1080)"
+        description: "[w, h] of the windows 'auto' searches for (the paper: 550x600 at 2048x1080)"
       max_patches:
         type: integer
         minimum: 1
