@@ -83,6 +83,15 @@ def test_frame_statistics_known_blobs():
     assert frac == pytest.approx(20 / (40 * 60))
     assert leak == pytest.approx(3.0, rel=0.15)  # the noise is all that is left
     assert frame_statistics(m, threshold=20, min_area=2)[1] == 3
+    # a particle whose middle dips below the threshold (but not below half of it) stays one
+    m2 = np.zeros((9, 9, 3), np.int16)
+    m2[4, 2:7] = np.array([40, 40, 14, 40, 40])[:, None]
+    assert frame_statistics(m2, threshold=20)[1] == 1
+    m2[4, 4] = 8  # below half: two particles
+    assert frame_statistics(m2, threshold=20)[1] == 2
+    m2[:] = 0
+    m2[2, 2] = 15  # above half but never above the threshold: noise, not a particle
+    assert frame_statistics(m2, threshold=20)[1] == 0
 
 
 def test_masks_recover_background_and_count_particles(tmp_path):

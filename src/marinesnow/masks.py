@@ -6,11 +6,14 @@ an integer for even N (halves up; for odd N it is exact). Masks are int16, signe
 (``mode: positive``), stored losslessly as one ``(P, N, h, w, 3)`` int16 ``.npy`` per clip
 (memory-mappable: the masks *are* the random-access store of the snow).
 
-Statistics per mask, from the luma ``Y(M_t) = 0.299 R + 0.587 G + 0.114 B`` of each frame:
+Statistics per mask, from the brightening ``Y(M_t)``, the mean of its three channels (the
+same measure of a particle's contrast as the simulator's ground truth uses):
 
 * ``snow_fraction``: fraction of pixels with ``Y > snow_threshold``;
-* ``particles``: connected components (8-neighbour) of those pixels, at least
-  ``min_particle_area`` pixels big;
+* ``particles``: connected components (8-neighbour) of ``Y > snow_threshold / 2`` that reach
+  ``Y > snow_threshold`` somewhere and are at least ``min_particle_area`` pixels big. The
+  lower threshold keeps a particle whose rim dips under the threshold in one piece
+  (hysteresis), so noise does not split it into several;
 * ``leakage_rms``: RMS of ``M_t`` where nothing moves (pixels at least 2 px away from any snow
   pixel of that frame): background that leaked into the mask, plus sensor noise (its floor).
 """
@@ -74,21 +77,23 @@ def snow_mask(frame: np.ndarray, median: np.ndarray, mode: str = "signed") -> np
     return m
 
 
-_LUMA = np.array([0.299, 0.587, 0.114], np.float32)
-
-
 def frame_statistics(mask: np.ndarray, threshold: float, min_area: int = 1) -> tuple[float, int, float]:
     """``(snow_fraction, particles, leakage_rms)`` of one ``(h, w, 3)`` int16 mask frame."""
-    y = mask.astype(np.float32) @ _LUMA
-    snow = (y > threshold).astype(np.uint8)
-    count, _, stats, _ = cv2.connectedComponentsWithStats(snow, connectivity=8)
-    particles = int(np.count_nonzero(stats[1:, cv2.CC_STAT_AREA] >= min_area)) if count > 1 else 0
-    still = cv2.dilate(snow, np.ones((5, 5), np.uint8)) == 0
+    y = mask.mean(axis=2, dtype=np.float32)
+    core = y > threshold
+    count, labels, stats, _ = cv2.connectedComponentsWithStats((y > threshold / 2).astype(np.uint8),
+                                                               connectivity=8)
+    keep = np.zeros(count, bool)
+    keep[labels[core]] = True
+    keep[0] = False
+    keep &= stats[:, cv2.CC_STAT_AREA] >= min_area
+    particles = int(np.count_nonzero(keep))
+    still = cv2.dilate(core.astype(np.uint8), np.ones((5, 5), np.uint8)) == 0
     if still.any():
         leak = float(np.sqrt(np.mean(mask[still].astype(np.float64) ** 2)))
     else:
         leak = float("nan")
-    return float(snow.mean()), particles, leak
+    return float(core.mean()), particles, leak
 
 
 def mask_statistics(masks: np.ndarray, threshold: float, min_area: int = 1) -> dict:
