@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import pickle
+
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
@@ -126,6 +128,12 @@ def test_from_summary_and_loader(world):
     assert all(torch.equal(x, y) for x, y in zip(ds[11], ref[11]))
     batch = next(iter(torch.utils.data.DataLoader(ds, batch_size=4)))
     assert batch[0].shape == (4, 5, 3, 16, 16) and batch[1].shape == (4, 3, 16, 16)
+    # pickling (spawned DataLoader workers) reopens the stores instead of copying them
+    blob = pickle.dumps(ds)
+    assert len(blob) < 100_000
+    back = pickle.loads(blob)
+    assert isinstance(back.clean["a"], np.memmap)
+    assert all(torch.equal(x, y) for x, y in zip(back[11], ref[11]))
     with pytest.raises(IndexError):
         ds[len(ds)]
     with pytest.raises(ValueError, match="odd"):

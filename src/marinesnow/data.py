@@ -61,6 +61,7 @@ class PairDataset(torch.utils.data.Dataset):
         self.train = (split == "train") if train is None else train
         self.hflip, self.vflip = hflip and self.train, vflip and self.train
         self.seed, self.epoch = seed, 0
+        self._store_paths = None
 
     @classmethod
     def from_summary(cls, summary: str | Path, split: str = "train", root: str | Path | None = None,
@@ -73,14 +74,26 @@ class PairDataset(torch.utils.data.Dataset):
             raise UserError(summary, "does not exist (build it with the dataset rules)") from None
         root = Path(root) if root is not None else Path.cwd()
         stores = info.get("stores") or {}
-        clean = {cid: open_store(root / p, np.uint8) for cid, p in (stores.get("clean") or {}).items()}
-        masks = {}
-        for clip_id, p in (stores.get("masks") or {}).items():
-            arr = open_store(root / p, np.int16)
-            for k in range(arr.shape[0]):
-                masks[f"{clip_id}/p{k}"] = arr[k]
-        return cls(root / info["manifest"]["path"], root / info["sequence_table"]["path"], clean, masks,
-                   split=split, **kwargs)
+        paths = ({cid: str(root / p) for cid, p in (stores.get("clean") or {}).items()},
+                 {clip_id: str(root / p) for clip_id, p in (stores.get("masks") or {}).items()})
+        clean, masks = _open_stores(*paths)
+        ds = cls(root / info["manifest"]["path"], root / info["sequence_table"]["path"], clean, masks,
+                 split=split, **kwargs)
+        ds._store_paths = paths
+        return ds
+
+    def __getstate__(self) -> dict:
+        # A memory map pickles as a full copy of its data; workers started by 'spawn' (or
+        # 'forkserver') reopen the stores from their paths instead.
+        state = dict(self.__dict__)
+        if state.get("_store_paths") is not None:
+            state["clean"], state["masks"] = None, None
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        if self.clean is None:
+            self.clean, self.masks = _open_stores(*self._store_paths)
 
     def set_epoch(self, epoch: int) -> None:
         """Reseed the random crops and flips for a new epoch."""
@@ -134,6 +147,17 @@ class PairDataset(torch.utils.data.Dataset):
                 s, t = s.flip(dims), t.flip([d - 1 for d in dims])
         return (s.permute(0, 3, 1, 2).to(torch.float32).div_(255),
                 t.permute(2, 0, 1).to(torch.float32).div_(255))
+
+
+def _open_stores(clean_paths: dict, mask_paths: dict) -> tuple[dict, dict]:
+    """Memory-map the clean frame stores and the mask files (mask id ``<clip>/p<k>`` -> view)."""
+    clean = {cid: open_store(p, np.uint8) for cid, p in clean_paths.items()}
+    masks = {}
+    for clip_id, p in mask_paths.items():
+        arr = open_store(p, np.int16)
+        for k in range(arr.shape[0]):
+            masks[f"{clip_id}/p{k}"] = arr[k]
+    return clean, masks
 
 
 def materialize(summary: str | Path, split: str, out: str | Path, crop: int | None = None,
