@@ -46,7 +46,6 @@ rule enhance:
     resources:
         mem_mb=4000,
         runtime=120,
-        gpu=lambda wc: 1 if method_kind(wc.method) == "model" else 0,
     script:
         "../../scripts/enhance.py"
 
