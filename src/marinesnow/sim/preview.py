@@ -1,0 +1,44 @@
+"""Contact sheet: a clean and a snowy frame of each recording, side by side, labelled."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from ..video import atomic_output
+from .presets import resolve_spec
+from .render import Recording
+
+
+def preview_frames(spec: dict, name: str, at: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
+    """Clean and snowy RGB frames (uint8) of one recording at fraction ``at`` of its length."""
+    full = resolve_spec(spec, f"simulate.recordings.{name}")
+    rec = Recording(full)
+    k = min(int(at * rec.n_frames), rec.n_frames - 1)
+    fr = next(rec.frames(k, k + 1))
+    return fr.clean, fr.snowy
+
+
+def contact_sheet(recordings: dict, out: str | Path, width: int = 560, at: float = 0.5) -> Path:
+    """Write a PNG with one row per recording (name -> spec): clean | snowy, ``width`` px each."""
+    rows = []
+    for name, spec in recordings.items():
+        clean, snowy = preview_frames(spec, name, at)
+        full = resolve_spec(spec, f"simulate.recordings.{name}")
+        h = int(round(clean.shape[0] * width / clean.shape[1]))
+        pair = []
+        for img, label in ((clean, "clean"), (snowy, "snowy")):
+            small = cv2.resize(img, (width, h), interpolation=cv2.INTER_AREA)
+            text = f"{name} ({full['preset']} {full['width']}x{full['height']}, {full['path']}) {label}"
+            cv2.putText(small, text, (8, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 3, cv2.LINE_AA)
+            cv2.putText(small, text, (8, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (255, 255, 255), 1, cv2.LINE_AA)
+            pair.append(small)
+        rows.append(np.concatenate([pair[0], np.full((h, 4, 3), 255, np.uint8), pair[1]], 1))
+    sheet = np.concatenate([np.concatenate([r, np.full((4, r.shape[1], 3), 255, np.uint8)], 0) for r in rows], 0)
+    out = Path(out)
+    with atomic_output(out) as tmp:  # the temporary name keeps the suffix, which picks the format
+        if not cv2.imwrite(str(tmp), cv2.cvtColor(sheet, cv2.COLOR_RGB2BGR)):
+            raise OSError(f"{out}: could not write the image")
+    return out

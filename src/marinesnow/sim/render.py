@@ -1,0 +1,338 @@
+"""Rendering one recording frame by frame: background, marine snow, camera.
+
+:class:`Recording` holds everything that is fixed for a recording (scene tile, path, optics,
+particles); :meth:`Recording.frames` yields a :class:`FrameOut` per frame, in order (the
+particles move from frame to frame). The snowy frame and its clean twin share everything
+but the snow layer, including the sensor noise's random field, so they differ only where
+particles are.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import raycast
+from .camera import Intrinsics, Path
+from .noise import NoiseBank
+from .scene import ANODE, CONCRETE, GROWTH, JOINT, SAND, STEEL, Scene, _smoothstep
+from .snow import Particles, footprint_radius, splat
+from .water import Water, tone
+
+DETAIL_OCTAVES = ((0.05, 1.0), (0.018, 0.8), (0.007, 0.6), (0.003, 0.45))  # (feature m, weight)
+SPECK_M = 0.006
+
+
+@dataclass
+class FrameOut:
+    index: int
+    time: float
+    pose: tuple            # (R (3, 3), c (3,)) camera-to-world
+    clean: np.ndarray      # (H, W, 3) uint8
+    snowy: np.ndarray      # (H, W, 3) uint8
+    depth: np.ndarray      # (H, W) float32 z-depth, 0 where open water
+    alpha: np.ndarray      # (H, W) float32 snow occlusion (0..1)
+    particles: np.ndarray  # (m, 6) float32 visible particles: u, v, z, radius_px, diameter_mm, contrast
+    in_view: int           # particles drawn (any contrast)
+
+
+class Recording:
+    """Everything fixed for one resolved spec (see ``presets.resolve_spec``)."""
+
+    def __init__(self, spec: dict):
+        self.spec = spec
+        W, H = int(spec["width"]), int(spec["height"])
+        self.intr = Intrinsics.from_fov(W, H, spec["camera"]["hfov_deg"])
+        self.scene = Scene(spec["scene"])
+        self.path = Path(spec, self.scene, self.intr.fx)
+        self.fps = float(spec["fps"])
+        self.n_frames = int(round(spec["duration_s"] * self.fps))
+        self.times = np.arange(self.n_frames) / self.fps
+        self.poses = [self.path.pose(t) for t in self.times]
+        self.max_range = float(spec["max_range_m"])
+        self.tile = self._tile()
+        self.water = Water(spec, self.intr, self.max_range)
+        rays = self.intr.rays()
+        self.ru, self.rv = np.ascontiguousarray(rays[..., 0]), np.ascontiguousarray(rays[..., 1])
+        self.ray_norm = np.linalg.norm(rays, axis=-1).astype(np.float32)
+        self.inv_ray_norm = (1 / self.ray_norm).astype(np.float32)
+        self.vignette = self.water.vignette()
+        self.gain = self._auto_gain() * float(spec["sensor"]["exposure"])
+        self.wb = np.asarray(spec["sensor"]["white_balance"], np.float32)
+        self.flicker = self._flicker()
+        self.optics = dict(spec["optics"])
+        self.optics["psf_px"] = spec["optics"]["psf_mrad"] * 1e-3 * self.intr.fx
+        self.detail = NoiseBank(int(spec["scene"]["seed"]) + 7919)
+        self._bg_cache = None
+
+    # ------------------------------------------------------------------ setup
+    def _tile(self):
+        cs = np.array([c for _, c in self.poses])
+        reach = self.max_range * 1.3 + 1.0
+        x0, y0 = cs[:, :2].min(0) - reach
+        x1, y1 = cs[:, :2].max(0) + reach
+        return self.scene.tile(x0, x1, y0, y1)
+
+    def _auto_gain(self) -> float:
+        """Exposure that puts a grey (albedo 0.35) wall facing the camera at 2 m on the axis
+        at 0.45 scene-linear in green: so lamp power and water change brightness physically,
+        not the exposure."""
+        P = np.array([[0.0, 0.0, 2.0]], np.float32)
+        n = np.array([[0.0, 0.0, -1.0]], np.float32)
+        E = self.water.irradiance(P, n)[0]
+        L = 0.35 * E / np.pi * np.exp(-self.water.c * 2.0)
+        return float(0.45 / L[1])
+
+    def _flicker(self) -> np.ndarray:
+        s = self.spec["sensor"]
+        rng = np.random.default_rng(np.random.SeedSequence([int(s["seed"]), 0xF11C]))
+        a = np.exp(-1.0 / (self.fps * s["flicker_tau_s"]))
+        x = np.zeros(self.n_frames)
+        v = rng.standard_normal()
+        for i in range(self.n_frames):
+            x[i] = v
+            v = a * v + np.sqrt(1 - a * a) * rng.standard_normal()
+        return (1 + s["flicker"] * x).astype(np.float32)
+
+    # ------------------------------------------------------------------ background
+    def background(self, R: np.ndarray, c: np.ndarray):
+        """Scene radiance (H, W, 3) float32 (water included) and z-depth (H, W) (0: open water)."""
+        key = (R.tobytes(), c.tobytes())
+        if self._bg_cache is not None and self._bg_cache[0] == key:
+            return self._bg_cache[1]
+        Rf = R.astype(np.float32)
+        ru, rv = self.ru, self.rv
+        # World directions of the camera rays (unit camera-z), as planes.
+        d = tuple(Rf[i, 0] * ru + Rf[i, 1] * rv + Rf[i, 2] for i in range(3))
+        t_hf = raycast.heightfield_depth(c, d, self.tile, self.max_range, self.intr.fx)
+        t_cy, which, axial = raycast.cylinder_hits(c, d, self.tile.cylinders, self.max_range, R, self.intr.K)
+        cyl = t_cy < t_hf
+        t = np.where(cyl, t_cy, t_hf)
+        hit = np.isfinite(t)
+        depth = np.where(hit, t, 0).astype(np.float32)
+        px = np.float32(c[0]) + depth * d[0]
+        py = np.float32(c[1]) + depth * d[1]
+
+        surf = raycast.sample(self.tile, self.tile.surface, px, py)
+        geom = raycast.sample(self.tile, self.tile.geom, px, py)
+        speck = raycast.sample(self.tile, self.tile.speck, px, py)
+        albedo, amp, nrm = surf[..., :3], surf[..., 3], geom[..., :3]
+        tex_u, tex_v = px, py + geom[..., 3]
+        if cyl.any():
+            pz = np.float32(c[2]) + depth * d[2]
+            tex_u, tex_v = tex_u.copy(), tex_v.copy()
+            self._cylinders((px, py, pz), cyl, which, axial, albedo, nrm, amp, speck, tex_u, tex_v)
+        nx, ny, nz = nrm[..., 0], nrm[..., 1], nrm[..., 2]
+        inv = 1 / np.sqrt(np.maximum(nx * nx + ny * ny + nz * nz, np.float32(1e-12)))
+        nx, ny, nz = nx * inv, ny * inv, nz * inv
+
+        # Fine detail, band-limited to what a pixel can show (no shimmering at range).
+        rng_m = depth * self.ray_norm
+        cos_i = -(nx * d[0] + ny * d[1] + nz * d[2]) * self.inv_ray_norm
+        cos_i = np.clip(cos_i, 0.2, 1.0)
+        inv_foot = np.float32(self.intr.fx) * cos_i / np.maximum(rng_m, np.float32(1e-3))  # px per metre
+        D = np.zeros_like(depth)
+        norm = 0.0
+        foot_max = float(inv_foot.max()) if inv_foot.size else 0.0
+        for oc, (size, wgt) in enumerate(DETAIL_OCTAVES):
+            norm += wgt * wgt
+            if foot_max * size / 2.0 - 0.75 <= 0:
+                continue  # finer than any pixel here can show
+            fade = np.clip(inv_foot * np.float32(size / 2.0) - np.float32(0.75), 0, 1)  # 1.5..3.5 px
+            D += (np.float32(wgt) * fade) * self.detail.sample(tex_u, tex_v, size, 40 + oc)
+        D *= np.float32(1 / np.sqrt(norm))
+        sp = np.clip(self.detail.sample(tex_u, tex_v, SPECK_M, 50) * np.float32(1.25) - np.float32(2.1), 0, 1) \
+            * np.clip(inv_foot * np.float32(SPECK_M / 1.5) - np.float32(1.0), 0, 1) * speck
+        albedo = albedo * np.exp(amp * D)[..., None]
+        albedo += (np.float32(0.85) - albedo) * sp[..., None]
+
+        # Lighting in the camera frame (the lamps ride on the vehicle).
+        Pc = (depth * ru, depth * rv, depth)
+        nc = tuple(Rf[0, i] * nx + Rf[1, i] * ny + Rf[2, i] * nz for i in range(3))
+        att = None
+        for f, dk in self.water.lamp_terms(Pc, nc):
+            term = f[..., None] * np.exp(-self.water.c * (dk + rng_m)[..., None])
+            att = term if att is None else att + term
+        L = albedo * att * (self.water.colour / np.float32(np.pi))
+        L[~hit] = 0
+        L += self.water.backscatter(depth)  # lamp light scattered by the water, and daylight
+        out = (L.astype(np.float32), depth)
+        self._bg_cache = (key, out)
+        return out
+
+    def _cylinders(self, P, cyl, which, axial, albedo, nrm, amp, speck, tex_u, tex_v):
+        """Normals and per-pixel materials of the pixels that see a cylinder (in place)."""
+        n = self.scene.noise
+        pp = self.spec["scene"]["pipeline"]
+        for i, cy in enumerate(self.tile.cylinders):
+            m = cyl & (which == i)
+            if not m.any():
+                continue
+            p = np.stack([P[0][m], P[1][m], P[2][m]], 1).astype(np.float64)
+            ax = axial[m].astype(np.float64)
+            radial = p - cy.a - ax[:, None] * cy.u
+            nn = radial / np.linalg.norm(radial, axis=1, keepdims=True)
+            e1 = np.cross(cy.u, [0.0, 0.0, 1.0] if abs(cy.u[2]) < 0.9 else [1.0, 0.0, 0.0])
+            e1 /= np.linalg.norm(e1)
+            e2 = np.cross(cy.u, e1)
+            arc = (np.arctan2(nn @ e2, nn @ e1) * cy.radius).astype(np.float32)
+            if cy.kind == "pipe":
+                # Concrete weight coat with growth patches, a dusting of sediment on top,
+                # field joints and bracelet anodes at fixed spacing along the line.
+                along = p[:, 0].astype(np.float32)
+                u, v = along, arc
+                col = CONCRETE * (1 + 0.15 * n.fbm(u, v, 0.5, 3, first_octave=24))[:, None]
+                growth = _smoothstep(0.2, 0.7, n.fbm(u, v, 0.35, 3, first_octave=20))[:, None]
+                gcol = np.where((n.sample(u, v, 1.2, 23) > 0)[:, None], GROWTH[0], GROWTH[1])
+                col = col * (1 - growth) + gcol * growth
+                dust = (np.clip(nn[:, 2], 0, 1) ** 6 * 0.6 * _smoothstep(-0.3, 0.5, n.sample(u, v, 0.3, 21)))[:, None]
+                col = col * (1 - dust) + SAND * dust
+                sp_ = pp["joint_spacing_m"]
+                joint = np.mod(along - sp_ * 0.3, sp_) < 0.45
+                anode = np.abs(np.mod(along, 4 * sp_) - 2 * sp_) < 0.25
+                col = np.where(joint[:, None], JOINT, col)
+                col = np.where(anode[:, None], ANODE, col)
+                a_amp, a_speck = 0.35, 0.1
+            else:
+                # Marine growth on steel: white anemones, orange soft coral, brown mussel patches.
+                u = (arc + i * 17.0).astype(np.float32)
+                v = ax.astype(np.float32)
+                base = STEEL * (1 + 0.2 * n.fbm(u, v, 0.4, 2, first_octave=60))[:, None]
+                g1 = _smoothstep(0.2, 0.6, n.fbm(u, v, 0.25, 3, first_octave=62))[:, None]
+                g2 = _smoothstep(0.5, 0.9, n.fbm(u, v, 0.15, 2, first_octave=65))[:, None]
+                g3 = _smoothstep(0.3, 0.8, n.fbm(u, v, 0.6, 2, first_octave=67))[:, None]
+                col = base * (1 - g3) + GROWTH[4] * g3
+                col = col * (1 - g1) + GROWTH[1] * g1
+                col = col * (1 - g2) + GROWTH[0] * g2
+                a_amp, a_speck = 0.4, 0.0
+            albedo[m] = col
+            nrm[m] = nn
+            amp[m] = a_amp
+            speck[m] = a_speck
+            tex_u[m] = u
+            tex_v[m] = v
+
+    # ------------------------------------------------------------------ snow
+    def snow(self, k: int, particles: Particles, depth: np.ndarray, L_bg: np.ndarray):
+        """Snow layer of frame ``k``: ``S`` (H, W, 3), summed alpha ``A`` (H, W), per-particle
+        table (camera-frame position, radius, diameter, radiance, kernel peak) of those drawn."""
+        t = self.times[k]
+        tau = float(self.spec["exposure_s"])
+        R, c = self.poses[k]
+        R0, c0 = self.path.pose(t - tau / 2)
+        R1, c1 = self.path.pose(t + tau / 2)
+        X = particles.wrapped(c, R[:, 2])
+        Pc = (X - c) @ R
+        intr = self.intr
+        near = float(self.spec["snow"]["near_m"])
+        z = Pc[:, 2]
+        # Generous frustum cull (big blurred discs reach in from outside the frame).
+        lim_x = (intr.width / 2 + 300) / intr.fx
+        lim_y = (intr.height / 2 + 300) / intr.fy
+        keep = (z > near) & (z < self.max_range) & (np.abs(Pc[:, 0]) < lim_x * z) & (np.abs(Pc[:, 1]) < lim_y * z)
+        idx = np.flatnonzero(keep)
+        v = particles.velocity()[idx]
+        Xi = X[idx]
+        P0 = (Xi - v * tau / 2 - c0) @ R0
+        P1 = (Xi + v * tau / 2 - c1) @ R1
+        Pm = Pc[idx]
+        z = Pm[:, 2]
+        z0 = np.maximum(P0[:, 2], near)
+        z1 = np.maximum(P1[:, 2], near)
+        a = np.stack([intr.fx * P0[:, 0] / z0 + intr.cx, intr.fy * P0[:, 1] / z0 + intr.cy], 1)
+        b = np.stack([intr.fx * P1[:, 0] / z1 + intr.cx, intr.fy * P1[:, 1] / z1 + intr.cy], 1)
+        diam = particles.diam[idx]
+        radius, r_g = footprint_radius(diam, z, intr.fx, self.optics)
+        ext = radius + 2 + 0.5 * np.hypot(*(b - a).T)
+        mid = 0.5 * (a + b)
+        on = (mid[:, 0] + ext > 0) & (mid[:, 0] - ext < intr.width) & (mid[:, 1] + ext > 0) & (mid[:, 1] - ext < intr.height)
+        sel = np.flatnonzero(on)
+        a, b, radius, r_g, z, Pm, diam = a[sel], b[sel], radius[sel], r_g[sel], z[sel], Pm[sel], diam[sel]
+        E = self.water.irradiance(Pm.astype(np.float32)).astype(np.float64)
+        rad = particles.albedo[idx[sel], None] * E / np.pi * np.exp(-self.water.c * np.linalg.norm(Pm, axis=1)[:, None])
+        area = np.pi * r_g ** 2
+        # Leave out particles that change no pixel by a quarter of a grey level (most of the
+        # tiny, distant ones) and small ones behind the scene.
+        W, H = intr.width, intr.height
+        mid = mid[sel]
+        cu = np.clip(np.round(mid[:, 0]).astype(int), 0, W - 1)
+        cv = np.clip(np.round(mid[:, 1]).astype(int), 0, H - 1)
+        peak_alpha = np.minimum(area / (np.pi * np.maximum(radius, 0.7) ** 2), 1.0)[:, None]
+        g = np.float32(self.gain) * self.wb
+        bg = L_bg[cv, cu] * g
+        fg = bg * (1 - peak_alpha) + rad * g * peak_alpha
+        white = float(self.spec["sensor"]["white"])
+        delta = np.abs(tone(fg.astype(np.float32), white) - tone(bg.astype(np.float32), white)).max(1)
+        dc = depth[cv, cu]
+        hidden = (dc > 0) & (z > dc + 0.05) & (radius < 8)
+        strong = (delta > 0.25 / 255) & ~hidden
+        a, b, radius, r_g, z, Pm, diam, rad, area = (x[strong] for x in (a, b, radius, r_g, z, Pm, diam, rad, area))
+        sel = sel[strong]
+        S, A, kmax = splat(a, b, radius, area, rad, z, depth, rim=float(self.spec["snow"]["rim"]))
+        table = {"mid": mid[strong], "z": z, "radius": radius, "diam": diam, "radiance": rad,
+                 "kmax": kmax, "area": area}
+        return S, A, table
+
+    # ------------------------------------------------------------------ camera
+    def develop(self, L: np.ndarray, k: int, noise_field: np.ndarray, vignette=None) -> np.ndarray:
+        """Scene radiance (..., 3) -> uint8 display (vignetting, exposure, flicker, white
+        balance, tone curve, sensor noise from the given standard-normal field (..., 3))."""
+        s = self.spec["sensor"]
+        v = self.vignette if vignette is None else vignette
+        x = L * (v * np.float32(self.gain * self.flicker[k])) * self.wb
+        y = tone(x, float(s["white"]))
+        sigma = np.sqrt(np.float32(s["noise_shot"]) * y + np.float32(s["noise_read"] ** 2))
+        y = y + sigma * noise_field
+        return np.clip(y * np.float32(255.0) + np.float32(0.5), 0, 255).astype(np.uint8)
+
+    def frames(self, start: int = 0, stop: int | None = None):
+        """Yield :class:`FrameOut` for frames ``start..stop-1`` (the particles are simulated
+        from frame 0 regardless, so any range gives the same frames as a full run)."""
+        stop = self.n_frames if stop is None else min(stop, self.n_frames)
+        particles = Particles(self.spec["snow"], self.poses[0][1], self.poses[0][0][:, 2])
+        dt = 1.0 / self.fps
+        H, W = self.intr.height, self.intr.width
+        thr = float(self.spec["snow"]["visible_threshold"])
+        white = float(self.spec["sensor"]["white"])
+        for k in range(stop):
+            if k < start:
+                particles.advance(dt)
+                continue
+            R, c = self.poses[k]
+            L_bg, depth = self.background(R, c)
+            S, A, tab = self.snow(k, particles, depth, L_bg)
+            rng = np.random.default_rng(np.random.SeedSequence([int(self.spec["sensor"]["seed"]), 0xA015E, k]))
+            z = rng.standard_normal((H, W, 3), dtype=np.float32)
+            clean = self.develop(L_bg, k, z)
+            # Composite only where the snow layer is (elsewhere the snowy frame is the clean one,
+            # bit for bit, by construction).
+            alpha = 1 - np.exp(-A)
+            m = A > 0
+            snowy = clean.copy()
+            if m.any():
+                a = alpha[m][:, None]
+                Am = A[m][:, None]
+                L_snow = L_bg[m] * (1 - a) + S[m] * (a / Am)
+                snowy[m] = self.develop(L_snow, k, z[m], self.vignette[m])
+            parts = self._visible(tab, L_bg, k, white, thr)
+            yield FrameOut(k, float(self.times[k]), (R, c), clean, snowy, depth, alpha.astype(np.float32),
+                           parts, int(len(tab["z"])))
+            particles.advance(dt)
+
+    def _visible(self, tab, L_bg, k, white, thr) -> np.ndarray:
+        """Particles whose own peak brightening of the display frame reaches ``thr``."""
+        if len(tab["z"]) == 0:
+            return np.zeros((0, 6), np.float32)
+        H, W = L_bg.shape[:2]
+        u = np.clip(np.round(tab["mid"][:, 0]).astype(int), 0, W - 1)
+        v = np.clip(np.round(tab["mid"][:, 1]).astype(int), 0, H - 1)
+        g = self.gain * self.flicker[k] * self.vignette[v, u, 0]
+        bg = L_bg[v, u] * self.wb * g[:, None]
+        peak_alpha = np.minimum(tab["kmax"] * tab["area"], 1.0)[:, None]
+        fg = bg * (1 - peak_alpha) + tab["radiance"] * self.wb * g[:, None] * peak_alpha
+        contrast = (tone(fg.astype(np.float32), white) - tone(bg.astype(np.float32), white)).mean(1)
+        inside = (tab["mid"][:, 0] >= 0) & (tab["mid"][:, 0] < W) & (tab["mid"][:, 1] >= 0) & (tab["mid"][:, 1] < H)
+        vis = inside & (contrast >= thr)
+        return np.stack([tab["mid"][vis, 0], tab["mid"][vis, 1], tab["z"][vis], tab["radius"][vis],
+                         tab["diam"][vis] * 1e3, contrast[vis]], 1).astype(np.float32)

@@ -1,0 +1,179 @@
+"""Marine snow: a 3-D particle population, its motion, and its image (splatting).
+
+Particles live in world-aligned cubes that follow the camera (ahead of it) with periodic
+wrap-around: a particle that leaves through one face re-enters through the opposite one. The
+cubes are stratified by particle size (small particles in a small cube) and their faces lie
+where particles of that size are too faint to see.
+
+* sizes: a truncated power law ``n(d) ~ d^-slope`` on ``[size_min, size_max]`` (most tiny, a
+  few large); albedo: log-normal;
+* motion: near-neutral buoyancy: a slow uniform current, a small sinking speed and turbulent
+  velocities (an Ornstein-Uhlenbeck process per particle: random-walk-like, correlated over
+  ``turbulence_tau_s``), in all directions;
+* image: each particle is a soft disc whose radius combines the particle's geometric image
+  and the thin-lens circle of confusion ``aperture * fx * |1/z - 1/z_focus|``, swept along
+  its image-plane motion during the exposure (motion blur). Its total radiance x area equals
+  the particle's (lamp-lit) radiance times its projected area, so it is energy preserving;
+  its alpha (occlusion of the background) integrates to the projected area.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+# Stamp sizes (pixels, odd): each particle is drawn in the smallest that holds its footprint.
+STAMPS = (7, 11, 19, 35, 67, 131, 259, 515)
+
+
+def sample_diameters(rng: np.random.Generator, n: int, dmin: float, dmax: float, slope: float) -> np.ndarray:
+    """Diameters from the truncated power law ``p(d) ~ d^-slope`` on ``[dmin, dmax]`` (inverse CDF)."""
+    u = rng.uniform(size=n)
+    if abs(slope - 1.0) < 1e-9:
+        return dmin * (dmax / dmin) ** u
+    a, b = dmin ** (1 - slope), dmax ** (1 - slope)
+    return (a + u * (b - a)) ** (1 / (1 - slope))
+
+
+def power_law_cdf(d, dmin, dmax, slope):
+    """CDF of :func:`sample_diameters`' distribution (for tests)."""
+    d = np.clip(d, dmin, dmax)
+    if abs(slope - 1.0) < 1e-9:
+        return np.log(d / dmin) / np.log(dmax / dmin)
+    a, b = dmin ** (1 - slope), dmax ** (1 - slope)
+    return (d ** (1 - slope) - a) / (b - a)
+
+
+class Particles:
+    """The particle population of one recording (world frame, metres, seconds).
+
+    The population is stratified by size: particles with diameters up to ``class_edges_mm[k]``
+    live in a cube of side ``box_m[k]`` (small ones are invisible beyond a few metres, so
+    their cube is small and holds few of them; large ones get a large cube). Together the
+    classes give the power-law size distribution at ``density_per_m3`` everywhere inside the
+    smallest cube, and the right density of each size class wherever it can be seen.
+    """
+
+    def __init__(self, p: dict, centre: np.ndarray, forward: np.ndarray):
+        self.p = p
+        self.rng = np.random.default_rng(np.random.SeedSequence([int(p["seed"]), 0x5A0]))
+        dmin, dmax, slope = p["size_min_mm"] * 1e-3, p["size_max_mm"] * 1e-3, p["size_slope"]
+        edges = [dmin] + [e * 1e-3 for e in p["class_edges_mm"] if dmin < e * 1e-3 < dmax] + [dmax]
+        boxes = list(p["box_m"])[: len(edges) - 1]
+        boxes += [boxes[-1]] * (len(edges) - 1 - len(boxes))
+        pos, diam, size = [], [], []
+        for lo, hi, L in zip(edges[:-1], edges[1:], boxes):
+            frac = power_law_cdf(hi, dmin, dmax, slope) - power_law_cdf(lo, dmin, dmax, slope)
+            n = int(self.rng.poisson(p["density_per_m3"] * frac * L ** 3))
+            c = self.box_centre(centre, forward, L)
+            pos.append(c + self.rng.uniform(-L / 2, L / 2, (n, 3)))
+            diam.append(sample_diameters(self.rng, n, lo, hi, slope))
+            size.append(np.full(n, L))
+        self.pos = np.concatenate(pos)
+        self.diam = np.concatenate(diam)
+        self.box = np.concatenate(size)[:, None]
+        n = self.n = len(self.diam)
+        self.albedo = np.minimum(p["albedo_median"] * np.exp(p["albedo_sigma"] * self.rng.standard_normal(n)), 1.0)
+        self.sigma = float(p["turbulence_mps"])
+        self.tau = float(p["turbulence_tau_s"])
+        self.vel = self.sigma * self.rng.standard_normal((n, 3))   # stationary OU start
+        self.drift = np.asarray(p["current_mps"], np.float64) + np.array([0, 0, -p["sink_mps"]])
+
+    @staticmethod
+    def box_centre(centre, forward, L):
+        """Each cube sits ahead of the camera, its back face a little behind the lens, so that
+        its far faces (where particles wrap around) lie beyond the range they can be seen at."""
+        return np.asarray(centre) + np.asarray(forward) * (0.5 * L - 0.8)
+
+    def velocity(self) -> np.ndarray:
+        return self.drift + self.vel
+
+    def advance(self, dt: float) -> None:
+        """Move by ``dt`` seconds (exact OU update of the turbulent velocities)."""
+        if self.n == 0:
+            return
+        a = np.exp(-dt / self.tau)
+        v_old = self.vel
+        self.vel = a * v_old + self.sigma * np.sqrt(1 - a * a) * self.rng.standard_normal((self.n, 3))
+        self.pos += (self.drift + 0.5 * (v_old + self.vel)) * dt
+
+    def wrapped(self, centre: np.ndarray, forward: np.ndarray) -> np.ndarray:
+        """Positions folded into each particle's cube around the camera (stored positions are
+        unwrapped)."""
+        c = self.box_centre(centre, forward, self.box)          # (n, 3)
+        rel = self.pos - c + 0.5 * self.box
+        rel -= np.floor(rel / self.box) * self.box
+        return c + rel - 0.5 * self.box
+
+
+def footprint_radius(diam, z, fx, optics):
+    """Image radius (px) of a particle of diameter ``diam`` (m) at depth ``z`` (m): geometric
+    image, circle of confusion and the lens's own blur combined in quadrature, and the
+    geometric radius alone."""
+    r_g = 0.5 * diam * fx / z
+    coc = optics["aperture_m"] * fx * np.abs(1.0 / z - 1.0 / optics["focus_m"])
+    r = np.sqrt(r_g ** 2 + (0.5 * coc) ** 2 + optics["psf_px"] ** 2)
+    return r, r_g
+
+
+def splat(a: np.ndarray, b: np.ndarray, radius: np.ndarray, area: np.ndarray, radiance: np.ndarray,
+          z: np.ndarray, depth: np.ndarray, rim: float = 0.25):
+    """Draw particles as soft discs swept from ``a`` to ``b`` (pixel coords, (n, 2) as (u, v)).
+
+    ``radius`` (n,) px; ``area`` (n,) projected area in px^2 (the integral of its alpha);
+    ``radiance`` (n, 3) the particle's radiance; ``z`` (n,) its depth; ``depth`` (H, W) the
+    scene's z-depth (0 = open water) for the occlusion test.
+
+    Returns ``S`` (H, W, 3) (sum of radiance x alpha), ``A`` (H, W) (sum of alpha) and, per
+    particle, the peak of its normalised kernel (``kmax`` (n,), 0 if off-screen).
+    """
+    H, W = depth.shape
+    n = len(radius)
+    S = np.zeros((4, H * W), np.float64)
+    kmax = np.zeros(n)
+    if n == 0:
+        return np.zeros((H, W, 3), np.float32), np.zeros((H, W), np.float32), kmax
+    seg = b - a
+    length = np.hypot(seg[:, 0], seg[:, 1])
+    soft = 0.6 + 0.3 * radius  # defocused discs have soft edges
+    extent = radius + 1.5 * soft + 0.5 * length + 1.0
+    mid = 0.5 * (a + b)
+    size = 2 * np.ceil(extent) + 1
+    bucket = np.searchsorted(np.asarray(STAMPS), size)
+    far = np.where(depth > 0, depth, np.inf).ravel()
+    for bi in np.unique(bucket):
+        sel = np.flatnonzero(bucket == bi)
+        if bi >= len(STAMPS):
+            sel = sel[:0]  # larger than the largest stamp: fills the frame; not drawn
+            continue
+        s = STAMPS[bi]
+        h = s // 2
+        off = np.arange(-h, h + 1, dtype=np.float64)
+        c0 = np.floor(mid[sel]).astype(np.int64)                # stamp centre pixel
+        px = c0[:, 0, None, None] + off[None, None, :].astype(np.int64)
+        py = c0[:, 1, None, None] + off[None, :, None].astype(np.int64)
+        # Distance from each pixel centre to the particle's motion segment.
+        qx = px - a[sel, 0, None, None]
+        qy = py - a[sel, 1, None, None]
+        sx, sy = seg[sel, 0, None, None], seg[sel, 1, None, None]
+        ll = np.maximum(sx * sx + sy * sy, 1e-12)
+        tt = np.clip((qx * sx + qy * sy) / ll, 0.0, 1.0)
+        dx, dy = qx - tt * sx, qy - tt * sy
+        dist = np.sqrt(dx * dx + dy * dy)
+        R = radius[sel, None, None]
+        k = np.clip((R - dist) / soft[sel, None, None] + 0.5, 0.0, 1.0)
+        # Spherical aberration of a defocused lens: the disc's rim is a little brighter.
+        big = np.clip((R - 2.0) / 4.0, 0.0, 1.0)
+        k = k * (1 + rim * big * np.clip(dist / R, 0, 1) ** 4)
+        k /= np.maximum(k.sum(axis=(1, 2), keepdims=True), 1e-12)
+        kmax[sel] = k.max(axis=(1, 2))
+        inb = (px >= 0) & (px < W) & (py >= 0) & (py < H)
+        flat = np.where(inb, py * W + px, 0)
+        vis = inb & (z[sel, None, None] < far[flat])
+        alpha = (k * area[sel, None, None])[vis]
+        idx = flat[vis]
+        wrad = radiance[sel][:, None, None, :] * (k * area[sel, None, None])[..., None]
+        wrad = wrad[vis]
+        for ch in range(3):
+            S[ch] += np.bincount(idx, wrad[:, ch], minlength=H * W)
+        S[3] += np.bincount(idx, alpha, minlength=H * W)
+    return (S[:3].T.reshape(H, W, 3).astype(np.float32), S[3].reshape(H, W).astype(np.float32), kmax)
