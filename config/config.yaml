@@ -70,5 +70,36 @@ enhance:
   preview: true
   stills: 3
 
+
+# ---------------------------------------------------------------- metrics
+# Every enhance method on every evaluation sequence -> results/metrics/{method}/{sequence}/,
+# summary table results/metrics/summary.csv/.json. Every key: workflow/schemas/config.schema.yaml.
+metrics:
+  threads: 2
+  max_frames: 0              # 0 = every frame of the sequence
+  features:
+    detector: sift           # never capped by a feature budget (sift | orb)
+    stride: 1
+    ratio: 0.8               # Lowe's ratio test
+    ransac: magsac           # essential matrix with intrinsics, fundamental matrix without
+    ransac_threshold_px: 1.0
+  sfm:
+    stride: 3                # SfM on every 3rd frame ...
+    max_images: 40           # ... at most 40 of them
+    max_image_size: 640
+    max_num_features: 2048
+    overlap: 4
+    camera_model: OPENCV     # estimated when the recording has no intrinsics.json
+  dense:
+    backend: auto            # colmap (PatchMatch, CUDA) when pycolmap has CUDA, else cpu (plane sweep)
+    scale: 0.5
+    num_depths: 48
+    voxel: 0.004             # fusion voxel, fraction of the median scene depth
+    outlier_neighbors: 16
+    outlier_std: 2.0
+  groundtruth:
+    cloud_tolerance: 0.02    # fraction of the median true depth
+    depth_tolerance: 0.02
+
 report:
   thumbnails: 4

@@ -137,6 +137,12 @@ def test_streamed_median_under_a_small_budget_gives_the_same_masks(tmp_path):
     assert np.array_equal(np.load(tmp_path / "am.npy"), np.load(tmp_path / "bm.npy"))
     ref = np.median(frames[:, 4:60, 4:124], axis=0)
     assert np.array_equal(np.load(tmp_path / "bm.npy")[0], ref.astype(np.float32))
+    # the middle way: the clip does not fit half the budget, the patch stacks do
+    box = [[8, 8, 60, 40]]
+    build_masks(clip, side, box, SETTINGS, tmp_path / "c.npy", tmp_path / "c.json", tmp_path / "cm.npy", "c")
+    build_masks(clip, side, box, small, tmp_path / "d.npy", tmp_path / "d.json", tmp_path / "dm.npy", "c")
+    assert np.array_equal(np.load(tmp_path / "c.npy"), np.load(tmp_path / "d.npy"))
+    assert np.array_equal(np.load(tmp_path / "dm.npy")[0], np.median(frames[:, 8:48, 8:68], axis=0).astype(np.float32))
 
 
 def test_positive_mode(tmp_path):

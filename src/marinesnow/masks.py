@@ -124,6 +124,26 @@ def _crops(clip: Path, box) -> callable:
     return source
 
 
+def _checked(frames, n: int, clip: Path):
+    """The frames, checking that there are exactly ``n`` (the sidecar's count)."""
+    t = -1
+    for t, f in enumerate(frames):
+        if t >= n:
+            raise UserError(clip, f"has more frames than the {n} of its sidecar")
+        yield f
+    if t + 1 != n:
+        raise UserError(clip, f"decoded {t + 1} frames, its sidecar lists {n}")
+
+
+def _decode_all(clip: Path, n: int) -> np.ndarray:
+    out = None
+    for t, f in enumerate(_checked((f.image for f in read_frames(clip)), n, clip)):
+        if out is None:
+            out = np.empty((n,) + f.shape, np.uint8)
+        out[t] = f
+    return out
+
+
 def build_masks(clip: str | os.PathLike, sidecar: dict, patches, settings: MaskSettings,
                 out_masks: str | os.PathLike, out_info: str | os.PathLike, out_median: str | os.PathLike,
                 clip_id: str, where: str | None = None) -> dict:
@@ -139,9 +159,17 @@ def build_masks(clip: str | os.PathLike, sidecar: dict, patches, settings: MaskS
     where = where or f"snow_clips.{clip_id}"
     n = int(sidecar["frame_count"])
     W, H = int(sidecar["width"]), int(sidecar["height"])
+    budget = settings.memory_mb << 20
+    # A clip that fits half the budget is decoded once and kept; a longer one is decoded for
+    # the analysis, for the medians (per band of rows if need be) and for the masks.
+    whole = _decode_all(clip, n) if n * H * W * 3 <= budget // 2 else None
+
+    def frames():
+        return iter(whole) if whole is not None else (f.image for f in read_frames(clip))
+
     step = max(1, math.ceil(n / max(1, settings.analysis_frames)))
     # Long clips are analysed on every step-th frame: the scores are temporal statistics.
-    analysis = analyse((f.image for i, f in enumerate(read_frames(clip)) if i % step == 0), settings.auto)
+    analysis = analyse((f for i, f in enumerate(frames()) if i % step == 0), settings.auto)
     if (analysis.width, analysis.height) != (W, H):
         raise UserError(clip, f"frames are {analysis.width}x{analysis.height}, its sidecar says {W}x{H}")
     if patches == "auto" or patches is None:
@@ -153,37 +181,29 @@ def build_masks(clip: str | os.PathLike, sidecar: dict, patches, settings: MaskS
     w, h = boxes[0][2], boxes[0][3]
     log.info("%s: %d patch(es) of %dx%d: %s", clip_id, len(boxes), w, h, boxes)
 
-    budget = settings.memory_mb << 20
-    medians, bounds = [], []
-    if len(boxes) * n * h * w * 3 <= budget // 2:
-        # All patch stacks fit (with room for the median's scratch): decode once.
+    if whole is not None:
+        pairs = [median_bounds(whole[:, y:y + h, x:x + w], budget_bytes=budget // 2) for x, y, _, _ in boxes]
+    elif len(boxes) * n * h * w * 3 <= budget // 2:
+        # All patch stacks fit (with room for the median's scratch): one more decode.
         stacks = np.empty((len(boxes), n, h, w, 3), np.uint8)
-        for t, f in enumerate(read_frames(clip)):
-            if t >= n:
-                raise UserError(clip, f"has more frames than the {n} of its sidecar")
+        for t, f in enumerate(_checked(frames(), n, clip)):
             for p, (x, y, _, _) in enumerate(boxes):
-                stacks[p, t] = f.image[y:y + h, x:x + w]
-        if t + 1 != n:
-            raise UserError(clip, f"decoded {t + 1} frames, its sidecar lists {n}")
+                stacks[p, t] = f[y:y + h, x:x + w]
         pairs = [median_bounds(stacks[p]) for p in range(len(boxes))]
         del stacks
     else:
         # Streamed: each patch's frames are decoded once per band of rows that fits the budget.
         pairs = [median_bounds(_crops(clip, box), budget_bytes=budget, frame_count=n) for box in boxes]
+    medians, bounds = [], []
     for lo, hi in pairs:
         bounds.append(median_integer(lo, hi))
         medians.append((lo.astype(np.float32) + hi) / 2)
 
     with atomic_output(out_masks) as tmp:
         arr = np.lib.format.open_memmap(tmp, mode="w+", dtype=np.int16, shape=(len(boxes), n, h, w, 3))
-        t = -1
-        for t, f in enumerate(read_frames(clip)):
-            if t >= n:
-                raise UserError(clip, f"has more frames than the {n} of its sidecar")
+        for t, f in enumerate(_checked(frames(), n, clip)):
             for p, (x, y, _, _) in enumerate(boxes):
-                arr[p, t] = snow_mask(f.image[y:y + h, x:x + w], bounds[p], settings.mode)
-        if t + 1 != n:
-            raise UserError(clip, f"decoded {t + 1} frames, its sidecar lists {n}")
+                arr[p, t] = snow_mask(f[y:y + h, x:x + w], bounds[p], settings.mode)
         arr.flush()
         stats = [mask_statistics(arr[p], settings.snow_threshold, settings.min_particle_area)
                  for p in range(len(boxes))]

@@ -269,7 +269,102 @@ properties:
         minimum: 0
         default: 3
         description: PNG stills per enhanced video
-  metrics: {type: object}
+  # ------------------------------------------------ metrics (owner: metrics stage)
+  metrics:
+    type: object
+    default: {}
+    additionalProperties: false
+    description: >
+      SLAM-relevance metrics of every enhanced evaluation sequence (keypoints per frame,
+      frame-to-frame matches, SfM, dense points) and ground-truth metrics where the recording
+      has ground truth (PSNR/SSIM, ATE/RPE, dense-cloud accuracy)
+    properties:
+      threads:
+        type: integer
+        minimum: 1
+        default: 2
+        description: CPU threads of one metrics job (OpenCV, pycolmap)
+      max_frames:
+        type: integer
+        minimum: 0
+        default: 0
+        description: measure at most this many frames of a sequence (0 = all)
+      features:
+        type: object
+        default: {}
+        additionalProperties: false
+        properties:
+          detector:
+            enum: [sift, orb]
+            default: sift
+            description: "keypoint detector, never capped by a feature budget (sift: nfeatures=0; orb: FAST threshold, no top-N)"
+          stride: {type: integer, minimum: 1, default: 1, description: measure every k-th frame (pairs are consecutive measured frames)}
+          sift_contrast_threshold: {type: number, exclusiveMinimum: 0, default: 0.04}
+          sift_edge_threshold: {type: number, exclusiveMinimum: 0, default: 10.0}
+          fast_threshold: {type: integer, minimum: 1, default: 20, description: "orb: FAST corner threshold (grey levels)"}
+          ratio: {type: number, exclusiveMinimum: 0, maximum: 1, default: 0.8, description: Lowe's ratio test}
+          ransac:
+            enum: [magsac, ransac]
+            default: magsac
+            description: robust estimator of the essential (known intrinsics) or fundamental matrix
+          ransac_threshold_px: {type: number, exclusiveMinimum: 0, default: 1.0, description: epipolar inlier threshold (pixels)}
+          ransac_confidence: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1, default: 0.999}
+          min_matches: {type: integer, minimum: 5, default: 8, description: fewer raw matches count as no inliers}
+      sfm:
+        type: object
+        default: {}
+        additionalProperties: false
+        properties:
+          stride: {type: integer, minimum: 1, default: 3, description: SfM on every k-th frame}
+          max_images: {type: integer, minimum: 0, default: 40, description: "at most this many SfM images, evenly spaced (0 = no cap)"}
+          max_image_size: {type: integer, minimum: 0, default: 640, description: "longest side for SfM (0 = native)"}
+          max_num_features: {type: integer, minimum: 100, default: 2048, description: SIFT budget inside SfM (not a metric)}
+          overlap: {type: integer, minimum: 1, default: 4, description: sequential matching with this many following images}
+          camera_model:
+            enum: [SIMPLE_PINHOLE, PINHOLE, SIMPLE_RADIAL, RADIAL, OPENCV]
+            default: OPENCV
+            description: >
+              camera model SfM estimates when the recording has no intrinsics.json (on four 40-frame
+              SUBVO windows OPENCV gave 1.7-10 cm ATE, SIMPLE_RADIAL 1.8-15 cm)
+          min_num_inliers: {type: integer, minimum: 5, default: 15}
+          init_min_num_inliers: {type: integer, minimum: 5, default: 50}
+          init_min_tri_angle: {type: number, exclusiveMinimum: 0, default: 8.0, description: degrees}
+          ba_global_ratio: {type: number, minimum: 1, default: 1.5, description: "global bundle adjustment when the model grew by this factor (COLMAP: 1.1)"}
+          ba_global_max_iterations: {type: integer, minimum: 1, default: 20}
+          ba_local_max_iterations: {type: integer, minimum: 1, default: 10}
+          verbose: {type: boolean, default: false, description: COLMAP's INFO log}
+      dense:
+        type: object
+        default: {}
+        additionalProperties: false
+        properties:
+          backend:
+            enum: [auto, cpu, colmap]
+            default: auto
+            description: "cpu: plane sweep + open3d fusion; colmap: PatchMatch stereo (needs pycolmap with CUDA); auto: colmap when available"
+          scale: {type: number, exclusiveMinimum: 0, maximum: 1, default: 0.5, description: image scale of the stereo}
+          num_depths: {type: integer, minimum: 8, default: 48, description: planes per sweep}
+          window: {type: integer, minimum: 3, default: 7, description: ZNCC window (odd, pixels)}
+          search: {type: integer, minimum: 1, default: 3, description: registered frames per side considered as stereo partners}
+          min_baseline: {type: number, minimum: 0, default: 0.03, description: partner baseline as a fraction of the median depth}
+          min_zncc: {type: number, minimum: -1, maximum: 1, default: 0.6}
+          min_texture: {type: number, minimum: 0, default: 2.0, description: grey-level std a window needs}
+          consistency: {type: number, exclusiveMinimum: 0, default: 0.01, description: relative depth agreement with a neighbour's depth map}
+          min_consistent: {type: integer, minimum: 0, default: 1, description: neighbours that must agree}
+          voxel: {type: number, exclusiveMinimum: 0, default: 0.004, description: fusion voxel as a fraction of the median depth}
+          outlier_neighbors: {type: integer, minimum: 0, default: 16, description: "statistical outlier removal (0 = off)"}
+          outlier_std: {type: number, exclusiveMinimum: 0, default: 2.0}
+          depth_margin: {type: number, minimum: 1, default: 1.3, description: sweep range = sparse depths' 1st-99th percentile widened by this factor}
+      groundtruth:
+        type: object
+        default: {}
+        additionalProperties: false
+        properties:
+          rpe_delta: {type: integer, minimum: 1, default: 1, description: RPE offset in SfM images}
+          cloud_tolerance: {type: number, exclusiveMinimum: 0, default: 0.02, description: "accuracy/completeness distance, fraction of the median true depth"}
+          depth_tolerance: {type: number, exclusiveMinimum: 0, default: 0.02, description: relative depth error for 'dense_within_depth_tol'}
+          reference_stride: {type: integer, minimum: 1, default: 2, description: pixel stride of the reference cloud from the true depth maps}
+
 
   report:
     type: object

@@ -1,0 +1,106 @@
+"""Masks on the demo hover recording (static camera, heavy snow) against the simulator's truth.
+
+* the temporal median of each patch recovers the clean twin's background within sensor noise;
+* the masks' particles per frame correlate (Pearson >= 0.8, over every frame of every mask)
+  with the simulator's visible particles in the patch (those at least as bright as the masks'
+  snow threshold), and each mask's mean count is within 10 % of the truth's.
+
+Per mask the correlation is bounded by how little the true count varies over a clip of steady
+snow (a few particles around a mean of tens): even the noise-free snow layer (snowy - clean,
+which share their sensor noise) counted the same way reaches only r ~ 0.83 on the busiest
+patches, because of particles that overlap or straddle the patch border. So each mask must
+reach r >= 0.5 (a broken count gives ~0) and the 0.8 applies to all masks' frames together,
+which also asks the count to follow the truth across patches of different snow density.
+
+Uses ``resources/demo/hover_heavysnow`` when the workflow has rendered it; otherwise renders the
+configured spec (``simulate.recordings.hover_heavysnow``, at most 15 s) into a temporary folder.
+"""
+
+from __future__ import annotations
+
+import json
+from fractions import Fraction
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from marinesnow import video
+from marinesnow.masks import MaskSettings, build_masks
+from marinesnow.timecode import parse_time
+
+pytestmark = pytest.mark.slow
+
+REPO = Path(__file__).resolve().parents[1]
+NAME = "hover_heavysnow"
+MAX_RENDER_S = 15.0
+
+
+@pytest.fixture(scope="module")
+def config() -> dict:
+    return yaml.safe_load((REPO / "config" / "config.yaml").read_text())
+
+
+@pytest.fixture(scope="module")
+def hover(config, tmp_path_factory) -> Path:
+    demo = REPO / "resources" / "demo" / NAME
+    if all((demo / f).exists() for f in ("video.mkv", "clean.mkv", "snow.npz")):
+        return demo
+    spec = ((config.get("simulate") or {}).get("recordings") or {}).get(NAME)
+    if spec is None:
+        pytest.skip(f"config.yaml has no simulate.recordings.{NAME} and resources/demo/{NAME} is absent")
+    from marinesnow.sim.output import simulate_recording
+
+    spec = dict(spec)
+    spec["duration_s"] = min(float(spec.get("duration_s", 10.0)), MAX_RENDER_S)
+    out = tmp_path_factory.mktemp("demo") / NAME
+    simulate_recording(spec, out, NAME)
+    return out
+
+
+def test_hover_masks_match_the_simulators_truth(hover, config, tmp_path):
+    clip_cfg = next(c for c in config["snow_clips"].values() if c["recording"] == NAME)
+    meta = json.loads((hover / "meta.json").read_text())
+    fps = Fraction(str(meta["fps"]))
+    start = parse_time(clip_cfg["start"])
+    end = min(parse_time(clip_cfg["end"]), Fraction(meta["frame_count"]) / fps)
+    # the clips stage's own extraction (unless the clip is the whole recording), then the masks stage
+    clip = tmp_path / "clip.mkv"
+    if start == 0 and end * fps >= meta["frame_count"]:
+        clip = hover / "video.mkv"
+        info = video.probe(clip)
+        side = {"frame_count": info.frame_count, "width": info.width, "height": info.height, "first_frame_index": 0}
+    else:
+        side = video.extract_clip(hover / "video.mkv", start, end, clip)
+    settings = MaskSettings.from_config(config["masks"])
+    info = build_masks(clip, side, clip_cfg.get("patches", "auto"), settings,
+                       tmp_path / "masks.npy", tmp_path / "info.json", tmp_path / "median.npy", "hover")
+    first, n = side["first_frame_index"], side["frame_count"]
+    assert n >= 100, "the correlation needs a clip of at least 10 s"
+    clean = video.read_video(hover / "clean.mkv", start, end).astype(np.float32)
+    assert len(clean) == n
+    background = np.median(clean, axis=0)
+    noise = float(np.std(clean - clean.mean(axis=0)))  # the sensor noise (plus lamp flicker)
+    medians = np.load(tmp_path / "median.npy")
+    snow = np.load(hover / "snow.npz")
+    parts = snow["particles"]  # rows: frame u v z radius_px diameter_mm contrast
+    masks = np.load(tmp_path / "masks.npy", mmap_mode="r")
+    assert masks.shape[:2] == (len(info["patches"]), n)
+    all_ours, all_truth = [], []
+    for p, patch in enumerate(info["patches"]):
+        x, y, w, h = patch["box"]
+        err = np.abs(medians[p] - background[y:y + h, x:x + w])
+        assert err.mean() < 0.2 * noise and np.percentile(err, 99) <= noise, (err.mean(), noise)
+        truth = np.zeros(n)
+        sel = ((parts[:, 0] >= first) & (parts[:, 0] < first + n) & (parts[:, 1] >= x) & (parts[:, 1] < x + w)
+               & (parts[:, 2] >= y) & (parts[:, 2] < y + h) & (parts[:, 6] * 255 >= settings.snow_threshold))
+        np.add.at(truth, parts[sel, 0].astype(int) - first, 1)
+        ours = np.asarray(patch["stats"]["particles"], float)
+        r = np.corrcoef(ours, truth)[0, 1]
+        what = f"{patch['id']} {patch['box']}: Pearson {r:.3f}, ours {ours.mean():.1f}, truth {truth.mean():.1f}/frame"
+        assert r >= 0.5 and abs(ours.mean() - truth.mean()) <= 0.1 * truth.mean(), what
+        all_ours.append(ours)
+        all_truth.append(truth)
+    r = np.corrcoef(np.concatenate(all_ours), np.concatenate(all_truth))[0, 1]
+    assert r >= 0.8, f"Pearson {r:.3f} over {len(all_ours)} masks x {n} frames"
