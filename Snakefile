@@ -14,6 +14,7 @@ include: "workflow/rules/clips.smk"
 include: "workflow/rules/masks.smk"
 include: "workflow/rules/dataset.smk"
 include: "workflow/rules/enhance.smk"
+include: "workflow/rules/metrics.smk"
 include: "workflow/rules/report.smk"
 
 

@@ -61,9 +61,11 @@ def test_the_count_does_not_depend_on_the_reconstruction_scale(scene):
     assert counts[1] == pytest.approx(counts[0], rel=0.02)
 
 
-def test_too_few_registered_frames_give_an_empty_cloud():
+def test_too_few_registered_frames_give_an_empty_cloud(tmp_path):
     empty = sfm.SfmResult(frames=[0, 1, 2])
     pcd, stats = dense.dense_from_sfm({}, empty, dense.DenseOptions(backend="cpu"))
     assert stats["dense_points"] == 0 and len(pcd.points) == 0
+    dense.write_ply(tmp_path / "empty.ply", pcd)  # open3d itself refuses to write an empty cloud
+    assert b"element vertex 0\n" in (tmp_path / "empty.ply").read_bytes()
     with pytest.raises(ValueError, match="backend"):
         dense.use_colmap(dense.DenseOptions(backend="gpu"))

@@ -60,18 +60,22 @@ def test_ssim_matches_the_slow_reference():
     rng = np.random.default_rng(1)
     x = rng.integers(0, 256, (24, 27), dtype=np.uint8)
     y = np.clip(x.astype(int) + rng.normal(0, 25, x.shape), 0, 255).astype(np.uint8)
-    assert gt.ssim(y, x) == pytest.approx(_ssim_reference(y, x), abs=1e-9)
+    assert gt.ssim(y, x) == pytest.approx(_ssim_reference(y, x), abs=1e-6)
 
 
 def test_ssim_known_cases():
     rng = np.random.default_rng(2)
     x = rng.integers(0, 256, (40, 50, 3), dtype=np.uint8)
     assert gt.ssim(x, x) == pytest.approx(1.0)
+    # Channels are averaged.
+    y = np.clip(x + rng.normal(0, 20, x.shape), 0, 255).astype(np.uint8)
+    per_channel = [_ssim_reference(y[..., c], x[..., c]) for c in range(3)]
+    assert gt.ssim(y, x) == pytest.approx(np.mean(per_channel), abs=1e-6)
     # Two flat images a, b: no structure term, SSIM = (2ab + C1) / (a² + b² + C1).
     a, b = 80.0, 120.0
     c1 = (0.01 * 255) ** 2
     fa, fb = np.full((30, 30), a), np.full((30, 30), b)
-    assert gt.ssim(fa, fb) == pytest.approx((2 * a * b + c1) / (a * a + b * b + c1))
+    assert gt.ssim(fa, fb) == pytest.approx((2 * a * b + c1) / (a * a + b * b + c1), abs=1e-4)  # float32
     # An inverted image is anti-correlated: SSIM well below zero.
     assert gt.ssim(255 - x, x) < -0.5
     # More noise, lower SSIM; symmetric in its arguments.

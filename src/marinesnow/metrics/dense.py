@@ -348,11 +348,26 @@ def colmap_dense(sfm, workdir, opts: DenseOptions):
 
 
 def write_ply(path, pcd) -> None:
-    """Write an open3d point cloud as binary PLY, atomically."""
-    import open3d as o3d
+    """Write an open3d point cloud as binary PLY (float32 xyz, uint8 rgb), atomically.
 
+    Written here rather than by open3d, which refuses an empty cloud: an enhancement that
+    leaves nothing to reconstruct must still produce its (empty) ``.ply``.
+    """
     from ..video import atomic_output
 
+    pts = np.asarray(pcd.points, np.float32).reshape(-1, 3)
+    if pcd.has_colors():
+        cols = np.clip(np.asarray(pcd.colors) * 255 + 0.5, 0, 255).astype(np.uint8).reshape(-1, 3)
+    else:
+        cols = np.zeros((len(pts), 3), np.uint8)
+    rec = np.empty(len(pts), dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"),
+                                     ("red", "u1"), ("green", "u1"), ("blue", "u1")])
+    rec["x"], rec["y"], rec["z"] = pts.T
+    rec["red"], rec["green"], rec["blue"] = cols.T
+    header = ("ply\nformat binary_little_endian 1.0\ncomment marinesnow dense cloud\n"
+              f"element vertex {len(pts)}\nproperty float x\nproperty float y\nproperty float z\n"
+              "property uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n")
     with atomic_output(path) as tmp:
-        if not o3d.io.write_point_cloud(str(tmp), pcd, write_ascii=False):
-            raise OSError(f"{path}: open3d could not write the point cloud")
+        with open(tmp, "wb") as fh:
+            fh.write(header.encode("ascii"))
+            fh.write(rec.tobytes())

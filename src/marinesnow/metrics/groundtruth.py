@@ -43,13 +43,17 @@ SSIM_RADIUS = 5  # int(3.5 * sigma + 0.5): the truncation scikit-image uses
 
 
 def ssim_map(img: np.ndarray, ref: np.ndarray, data_range: float = 255.0) -> np.ndarray:
-    """Per-pixel SSIM of two single-channel images ``(H, W)``, float64, same shape.
+    """Per-pixel SSIM of ``(H, W)`` or ``(H, W, C)`` images, float32, same shape.
 
-    Gaussian-weighted local statistics (population covariance). Values within
-    ``SSIM_RADIUS`` of the border use a reflected window; :func:`ssim` leaves them out.
+    Gaussian-weighted local statistics (population covariance), computed in float32 on all
+    channels at once (cv2 filters multi-channel images in one pass; 0.19 → 0.08 s for a
+    640×360 RGB frame). The float32 cancellation in ``E[x²] − E[x]²`` is below 0.01 grey
+    level², far under C2 = 58.5, so SSIM agrees with a float64 reference to ~1e-6.
+    Values within ``SSIM_RADIUS`` of the border use a reflected window; :func:`ssim`
+    leaves them out.
     """
-    x = img.astype(np.float64)
-    y = ref.astype(np.float64)
+    x = img.astype(np.float32)
+    y = ref.astype(np.float32)
     k = 2 * SSIM_RADIUS + 1
 
     def blur(a):
@@ -59,8 +63,8 @@ def ssim_map(img: np.ndarray, ref: np.ndarray, data_range: float = 255.0) -> np.
     vx = blur(x * x) - mx * mx
     vy = blur(y * y) - my * my
     cxy = blur(x * y) - mx * my
-    c1 = (0.01 * data_range) ** 2
-    c2 = (0.03 * data_range) ** 2
+    c1 = np.float32((0.01 * data_range) ** 2)
+    c2 = np.float32((0.03 * data_range) ** 2)
     return ((2 * mx * my + c1) * (2 * cxy + c2)) / ((mx * mx + my * my + c1) * (vx + vy + c2))
 
 
@@ -70,11 +74,8 @@ def ssim(img: np.ndarray, ref: np.ndarray, data_range: float = 255.0) -> float:
         raise ValueError(f"shapes differ: {img.shape} vs {ref.shape}")
     if min(img.shape[:2]) <= 2 * SSIM_RADIUS:
         raise ValueError(f"image {img.shape[:2]} is too small for an {2 * SSIM_RADIUS + 1}-pixel SSIM window")
-    if img.ndim == 2:
-        img, ref = img[..., None], ref[..., None]
     r = SSIM_RADIUS
-    vals = [ssim_map(img[..., c], ref[..., c], data_range)[r:-r, r:-r].mean() for c in range(img.shape[2])]
-    return float(np.mean(vals))
+    return float(ssim_map(img, ref, data_range)[r:-r, r:-r].mean(dtype=np.float64))
 
 
 # --------------------------------------------------------------------------- trajectories

@@ -35,9 +35,9 @@ class SfmOptions:
     """
 
     max_image_size: int = 640
-    max_num_features: int = 4096
-    overlap: int = 5
-    camera_model: str = "SIMPLE_RADIAL"
+    max_num_features: int = 2048
+    overlap: int = 4
+    camera_model: str = "OPENCV"
     min_num_inliers: int = 15
     init_min_num_inliers: int = 50
     init_min_tri_angle: float = 8.0

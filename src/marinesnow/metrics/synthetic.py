@@ -209,3 +209,35 @@ def add_snow(images: np.ndarray, K: np.ndarray, density: float = 1.0, seed: int 
         snow = np.array([235, 240, 230], np.float32)
         out[i] = np.clip(images[i] * (1 - alpha) + snow * alpha + 0.5, 0, 255).astype(np.uint8)
     return out
+
+
+def write_recording(folder, n: int, width: int, height: int, fps: int = 10, seed: int = 0,
+                    snow: float = 1.0, step: float = 0.04, depth_every: int = 5, supersample: int = 2) -> dict:
+    """A recording folder laid out as the simulator's demo recordings.
+
+    ``video.mkv`` (snowy), ``clean.mkv`` (its clean twin), ``poses.txt`` (TUM, camera-to-world,
+    frame ``i`` at ``i / fps``), ``intrinsics.json``, ``depth.npz`` (``depth`` (F, H, W) metres,
+    ``frames`` (F,), every ``depth_every``-th frame). Returns the paths.
+    """
+    import json
+    from pathlib import Path
+
+    from ..video import atomic_output, write_video
+    from .trajectory import write_tum
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    images, depths, poses, K = render_sequence(n, width, height, seed=seed, step=step, supersample=supersample)
+    snowy = add_snow(images, K, density=snow, seed=seed + 1) if snow > 0 else images
+    paths = {"video": folder / "video.mkv", "clean": folder / "clean.mkv", "poses": folder / "poses.txt",
+             "intrinsics": folder / "intrinsics.json", "depth": folder / "depth.npz"}
+    write_video(paths["video"], snowy, fps)
+    write_video(paths["clean"], images, fps)
+    write_tum(paths["poses"], np.arange(n) / fps, poses)
+    paths["intrinsics"].write_text(json.dumps({"fx": K[0, 0], "fy": K[1, 1], "cx": K[0, 2], "cy": K[1, 2],
+                                               "width": width, "height": height}))
+    keep = np.arange(0, n, depth_every)
+    with atomic_output(paths["depth"]) as tmp:
+        with open(tmp, "wb") as fh:
+            np.savez_compressed(fh, depth=depths[keep].astype(np.float32), frames=keep)
+    return paths

@@ -1,0 +1,68 @@
+"""The summary table: one row per evaluation sequence × enhancement method (CSV and JSON).
+
+Rows come from the ``metrics.json`` of each pair. Beside the raw figures, ``*_vs_none``
+columns give the ratio to the same sequence without enhancement (method ``none``), the
+paper's way of reading its Table I (dense points: none 893,076 → ours 1,142,521.5 = 1.28).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from ..errors import UserError
+from ..video import atomic_output, write_json
+from .evaluate import SUMMARY_KEYS
+
+#: Columns compared with method ``none`` of the same sequence.
+RATIO_KEYS = ["dense_points", "keypoints_per_frame", "matches_inlier_per_pair", "sfm_points"]
+
+
+def load_rows(files: list[str | os.PathLike]) -> list[dict]:
+    """One flat dict per ``metrics.json``: sequence, method, the figures, timings, paths."""
+    rows = []
+    for f in files:
+        f = Path(f)
+        try:
+            d = json.loads(f.read_text())
+        except (OSError, ValueError) as err:
+            raise UserError(f, f"is not a readable metrics.json ({err})") from None
+        m = d.get("metrics", {})
+        row = {"sequence": d.get("sequence", f.parent.name), "method": d.get("method", f.parent.parent.name)}
+        row.update({k: m.get(k) for k in SUMMARY_KEYS})
+        row.update({f"time_{k}_s": v for k, v in d.get("timings_s", {}).items() if k != "total"})
+        row["detector"] = d.get("detector")
+        row["dir"] = str(f.parent)
+        rows.append(row)
+    return rows
+
+
+def summary_table(files: list[str | os.PathLike]) -> pd.DataFrame:
+    """The table (sorted by sequence, then ``none`` first, then method name)."""
+    df = pd.DataFrame(load_rows(files))
+    if df.empty:
+        return pd.DataFrame(columns=["sequence", "method", *SUMMARY_KEYS])
+    for key in RATIO_KEYS:
+        base = df[df["method"] == "none"].set_index("sequence")[key].astype(float)
+        df[f"{key}_vs_none"] = [
+            (float(v) / base[s]) if s in base.index and v is not None and base[s] and np.isfinite(base[s]) else None
+            for s, v in zip(df["sequence"], df[key])
+        ]
+    order = df["method"].map(lambda m: (m != "none", m))
+    df = df.assign(_o=order).sort_values(["sequence", "_o"]).drop(columns="_o").reset_index(drop=True)
+    return df
+
+
+def write_summary(files: list[str | os.PathLike], csv_path: str | os.PathLike, json_path: str | os.PathLike) -> pd.DataFrame:
+    """Write the table as CSV and JSON (``{"columns": [...], "rows": [{...}]}``), atomically."""
+    df = summary_table(files)
+    with atomic_output(csv_path) as tmp:
+        df.to_csv(tmp, index=False)
+    records = json.loads(df.to_json(orient="records"))
+    write_json(json_path, {"columns": list(df.columns), "rows": records,
+                           "ratio_keys": RATIO_KEYS, "n_rows": len(records)})
+    return df

@@ -1,0 +1,90 @@
+# Stage: metrics — every enhancement method on every evaluation sequence, then one table.
+#   results/metrics/{method}/{sequence}/{metrics.json,frames.csv,trajectory.txt,dense.ply}
+#   results/metrics/summary.{csv,json}
+import os
+from pathlib import Path
+
+METRICS = config["metrics"]
+METRICS_METHODS = list((config.get("enhance") or {}).get("methods") or {"none": {}})
+METRICS_SEQUENCES = list(config["eval_sequences"])
+# Ground-truth files a recording folder may hold beside its video (the simulator writes them all).
+GT_FILES = {"clean": "clean.mkv", "poses": "poses.txt", "intrinsics": "intrinsics.json", "depth": "depth.npz"}
+
+
+def metrics_video(method, sequence):
+    """Method 'none' is the evaluation clip itself; any other its enhanced video."""
+    if method == "none":
+        return f"results/clips/eval/{sequence}.mkv"
+    return f"results/enhanced/{method}/{sequence}.mkv"
+
+
+def _ground_truth_files(sequence):
+    """The ground truth beside the sequence's recording: files that exist, or that the
+    simulator will write (recordings under simulate.out_dir); SUBVO's gt1.csv for a frame folder."""
+    rec = Path(CLIPS[("eval", sequence)].path)
+    folder = rec.parent
+    sim_dir = Path((config.get("simulate") or {}).get("out_dir", "resources/demo"))
+    simulated = sim_dir in rec.parents and rec.name == "video.mkv"
+    out = {}
+    for key, name in GT_FILES.items():
+        if simulated or (folder / name).exists():
+            out[key] = str(folder / name)
+    if "poses" not in out and (folder / "gt1.csv").exists():
+        out["poses"] = str(folder / "gt1.csv")
+    return out
+
+
+def metrics_inputs(wildcards):
+    return {
+        "video": metrics_video(wildcards.method, wildcards.sequence),
+        "sidecar": f"results/clips/eval/{wildcards.sequence}.json",
+        **_ground_truth_files(wildcards.sequence),
+    }
+
+
+def metrics_outputs(name="metrics.json"):
+    return expand("results/metrics/{method}/{sequence}/{name}", method=METRICS_METHODS,
+                  sequence=METRICS_SEQUENCES, name=name)
+
+
+rule metrics:
+    input:
+        unpack(metrics_inputs),
+    output:
+        metrics="results/metrics/{method}/{sequence}/metrics.json",
+        frames="results/metrics/{method}/{sequence}/frames.csv",
+        trajectory="results/metrics/{method}/{sequence}/trajectory.txt",
+        cloud="results/metrics/{method}/{sequence}/dense.ply",
+    params:
+        options=METRICS,
+        seed=config["seed"],
+        ground_truth=lambda wc: sorted(_ground_truth_files(wc.sequence)),
+    log:
+        "results/logs/metrics/{method}/{sequence}.log",
+    threads: METRICS["threads"]
+    wildcard_constraints:
+        method="|".join(METRICS_METHODS),
+        sequence="|".join(METRICS_SEQUENCES) or "NONE",
+    resources:
+        mem_mb=6000,
+        runtime=30,
+    script:
+        "../../scripts/metrics.py"
+
+
+rule metrics_summary:
+    input:
+        metrics=metrics_outputs(),
+    output:
+        csv="results/metrics/summary.csv",
+        json="results/metrics/summary.json",
+    log:
+        "results/logs/metrics/summary.log",
+    resources:
+        mem_mb=1000,
+        runtime=5,
+    script:
+        "../../scripts/metrics_summary.py"
+
+
+REPORT_SECTIONS["metrics"] = ["results/metrics/summary.json", "results/metrics/summary.csv"] + metrics_outputs("frames.csv")
