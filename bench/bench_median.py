@@ -5,7 +5,7 @@ Peers, on the same input in the same run:
   * one plain pass summing the bytes    np.add.reduce(stack, axis=0, dtype=uint32), the memory
                                         floor of anything that reads every value (goal: ≤ 10×)
 Also the median of the same patch as a strided view of larger frames (how the masks stage
-reads a patch), which adds the band copies.
+reads a patch out of a clip): its rows are contiguous, so they are selected as views.
 
     .venv/bin/python bench/bench_median.py [--frames 301] [--repeats 5]
 
@@ -67,7 +67,7 @@ def main() -> None:
     t_numpy = timed(lambda: np.median(stack, axis=0), max(1, min(a.repeats, 3)))
 
     print(f"ours (contiguous stack)        {t_ours:8.3f} s")
-    print(f"ours (patch view, {a.budget_mb} MB budget) {t_view:8.3f} s")
+    print(f"ours (patch view of larger frames) {t_view:8.3f} s")
     print(f"numpy.median                   {t_numpy:8.3f} s")
     print(f"plain sum pass (memory floor)  {t_floor:8.3f} s")
     print("figure | peer | ratio")
@@ -75,7 +75,7 @@ def main() -> None:
           f"numpy/ours = {t_numpy / t_ours:.1f}x (goal >= 5x)")
     print(f"median 301x550x600x3: ours {t_ours:.3f} s | plain sum pass {t_floor:.3f} s | "
           f"ours/floor = {t_ours / t_floor:.1f}x (goal <= 10x)")
-    print(f"median of a patch view in bands: ours {t_view:.3f} s | numpy.median {t_numpy:.3f} s | "
+    print(f"median of a patch view: ours {t_view:.3f} s | numpy.median {t_numpy:.3f} s | "
           f"numpy/ours = {t_numpy / t_view:.1f}x")
 
 

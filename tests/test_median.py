@@ -40,14 +40,19 @@ def test_extreme_values(n):
 
 @pytest.mark.parametrize("n", [41, 40])
 def test_under_budget_in_bands(n):
-    """A patch view (strided frames) of a stack, with a budget of a third of it: many bands."""
+    """Strided views of a stack, with a budget of a third of them."""
     rng = np.random.default_rng(7)
-    full = _stack(rng, n, (64, 380, 3))
-    view = full[:, 2:62, 10:370]  # not contiguous per frame: copied band by band
+    full = _stack(rng, n, (64, 760, 3))
+    view = full[:, 2:62, 20:740:2]  # rows not contiguous: copied band by band
     bands = []
     got = median_frame(view, budget_bytes=view.nbytes // 3, progress=bands.append)
     assert np.array_equal(got, np.median(view, axis=0))
     assert len(bands) > 3 and sum(bands) == view.shape[1]
+    patch = full[:, 2:62, 10:370]  # a patch: contiguous rows, selected as views (no copies)
+    bands = []
+    assert np.array_equal(median_frame(patch, budget_bytes=view.nbytes // 3, progress=bands.append),
+                          np.median(patch, axis=0))
+    assert sum(bands) == patch.shape[1]
 
 
 @pytest.mark.parametrize("n", [63, 64])

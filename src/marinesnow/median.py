@@ -69,6 +69,15 @@ def median_bounds(frames: np.ndarray | FrameSource, budget_bytes: int = 1 << 30,
         if progress is not None:
             progress(h)
         return lo, hi
+    if stack.ndim >= 3 and _frames_contiguous(stack[:, :1]):
+        # A patch of a frame store: each row is contiguous, so rows are selected as views.
+        work = _Work(n, row_bytes)
+        for r in range(h):
+            row = np.lib.stride_tricks.as_strided(stack[:, r], (n, row_bytes), (stack.strides[0], 1))
+            _select(row, lo[r].reshape(-1), hi[r].reshape(-1), work)
+            if progress is not None and (r + 1 == h or (r + 1) % 64 == 0):
+                progress(64 if (r + 1) % 64 == 0 else (r + 1) % 64)
+        return lo, hi
     rows, work = _plan(n, h, row_bytes, budget_bytes)
     buf = np.empty((n, rows) + stack.shape[2:], np.uint8)
     for r0 in range(0, h, rows):
