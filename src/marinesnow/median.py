@@ -201,11 +201,6 @@ def _select(flat: np.ndarray, lo_out: np.ndarray, hi_out: np.ndarray, work: _Wor
         hi_out[a:a + b] = np.where(keep, cand, above)
 
 
-def stack_bytes(n: int, shape: tuple[int, ...]) -> int:
-    """Bytes of an ``(n, *shape)`` uint8 stack (for budget messages)."""
-    return n * math.prod(shape)
-
-
 def _median_bounds_stream(source: FrameSource, budget_bytes: int, progress: Callable[[int], None] | None,
                           frame_count: int | None) -> tuple[np.ndarray, np.ndarray]:
     if frame_count is None:
