@@ -17,11 +17,11 @@ from . import raycast
 from .camera import Intrinsics, Path
 from .noise import NoiseBank
 from .scene import ANODE, CONCRETE, GROWTH, JOINT, SAND, STEEL, Scene, _smoothstep
-from .snow import Particles, footprint_radius, splat
+from .snow import Particles, footprint_radius, splat, to_camera
 from .water import Water, tone
 
 DETAIL_OCTAVES = ((0.05, 1.0), (0.018, 0.8), (0.007, 0.6), (0.003, 0.45))  # (feature m, weight)
-SPECK_M = 0.006
+SPECKS_M = (0.014, 0.005)  # shell hash and pebbles: bright and dark specks at two sizes
 
 
 @dataclass
@@ -68,11 +68,20 @@ class Recording:
 
     # ------------------------------------------------------------------ setup
     def _tile(self):
-        cs = np.array([c for _, c in self.poses])
-        reach = self.max_range * 1.3 + 1.0
-        x0, y0 = cs[:, :2].min(0) - reach
-        x1, y1 = cs[:, :2].max(0) + reach
-        return self.scene.tile(x0, x1, y0, y1)
+        """Bake the part of the scene the camera can see: the bounding box of every view
+        frustum (cut at ``max_range_m``; a convex pyramid, bounded by its apex and far
+        corners), plus a margin for the exposure-time motion and the grid's edge."""
+        W, H = self.intr.width, self.intr.height
+        corners = np.array([[(u - self.intr.cx) / self.intr.fx, (v - self.intr.cy) / self.intr.fy, 1.0]
+                            for u in (0, W - 1) for v in (0, H - 1)]) * self.max_range
+        pts = []
+        for R, c in self.poses[:: max(1, int(self.fps // 2))] + [self.poses[-1]]:
+            pts.append(c[None])
+            pts.append(c[None] + corners @ R.T)
+        pts = np.concatenate(pts)
+        lo = pts[:, :2].min(0) - 1.0
+        hi = pts[:, :2].max(0) + 1.0
+        return self.scene.tile(lo[0], hi[0], lo[1], hi[1])
 
     def _auto_gain(self) -> float:
         """Exposure that puts a grey (albedo 0.35) wall facing the camera at 2 m on the axis
@@ -122,7 +131,7 @@ class Recording:
         if cyl.any():
             pz = np.float32(c[2]) + depth * d[2]
             tex_u, tex_v = tex_u.copy(), tex_v.copy()
-            self._cylinders((px, py, pz), cyl, which, axial, albedo, nrm, amp, speck, tex_u, tex_v)
+            self._cylinders((px, py, pz), cyl, which, axial, surf, geom, speck, tex_u, tex_v)
         nx, ny, nz = nrm[..., 0], nrm[..., 1], nrm[..., 2]
         inv = 1 / np.sqrt(np.maximum(nx * nx + ny * ny + nz * nz, np.float32(1e-12)))
         nx, ny, nz = nx * inv, ny * inv, nz * inv
@@ -142,10 +151,15 @@ class Recording:
             fade = np.clip(inv_foot * np.float32(size / 2.0) - np.float32(0.75), 0, 1)  # 1.5..3.5 px
             D += (np.float32(wgt) * fade) * self.detail.sample(tex_u, tex_v, size, 40 + oc)
         D *= np.float32(1 / np.sqrt(norm))
-        sp = np.clip(self.detail.sample(tex_u, tex_v, SPECK_M, 50) * np.float32(1.25) - np.float32(2.1), 0, 1) \
-            * np.clip(inv_foot * np.float32(SPECK_M / 1.5) - np.float32(1.0), 0, 1) * speck
         albedo = albedo * np.exp(amp * D)[..., None]
-        albedo += (np.float32(0.85) - albedo) * sp[..., None]
+        for oc, size in enumerate(SPECKS_M):
+            if foot_max * size / 1.5 - 1.0 <= 0:
+                continue
+            ns = self.detail.sample(tex_u, tex_v, size, 50 + oc)
+            w = np.clip(inv_foot * np.float32(size / 1.5) - np.float32(1.0), 0, 1) * speck
+            bright = np.clip(ns * np.float32(1.25) - np.float32(1.9), 0, 1) * w
+            dark = np.clip(ns * np.float32(-1.25) - np.float32(2.1), 0, 1) * w
+            albedo = albedo * (1 - np.float32(0.6) * dark)[..., None] + (np.float32(0.85) - albedo) * bright[..., None]
 
         # Lighting in the camera frame (the lamps ride on the vehicle).
         Pc = (depth * ru, depth * rv, depth)
@@ -161,57 +175,76 @@ class Recording:
         self._bg_cache = (key, out)
         return out
 
-    def _cylinders(self, P, cyl, which, axial, albedo, nrm, amp, speck, tex_u, tex_v):
-        """Normals and per-pixel materials of the pixels that see a cylinder (in place)."""
+    def _cylinder_table(self):
+        """Per-cylinder arrays (axis point, direction, radius, frame vectors, kind), cached."""
+        if getattr(self, "_cyl_tab", None) is None:
+            cyls = self.tile.cylinders
+            a = np.array([c.a for c in cyls], np.float64).reshape(-1, 3)
+            u = np.array([c.u for c in cyls], np.float64).reshape(-1, 3)
+            e1 = np.array([np.cross(c.u, [0.0, 0.0, 1.0] if abs(c.u[2]) < 0.9 else [1.0, 0.0, 0.0]) for c in cyls])
+            e1 = e1.reshape(-1, 3) / np.maximum(np.linalg.norm(e1.reshape(-1, 3), axis=1, keepdims=True), 1e-12)
+            e2 = np.cross(u, e1)
+            r = np.array([c.radius for c in cyls], np.float64)
+            pipe = np.array([c.kind == "pipe" for c in cyls], bool)
+            self._cyl_tab = (a, u, e1, e2, r, pipe)
+        return self._cyl_tab
+
+    def _cylinders(self, P, cyl, which, axial, surf, geom, speck, tex_u, tex_v):
+        """Normals and per-pixel materials of the pixels that see a cylinder (in place; all
+        cylinders of a kind textured in one pass)."""
         n = self.scene.noise
         pp = self.spec["scene"]["pipeline"]
-        for i, cy in enumerate(self.tile.cylinders):
-            m = cyl & (which == i)
-            if not m.any():
-                continue
-            p = np.stack([P[0][m], P[1][m], P[2][m]], 1).astype(np.float64)
-            ax = axial[m].astype(np.float64)
-            radial = p - cy.a - ax[:, None] * cy.u
-            nn = radial / np.linalg.norm(radial, axis=1, keepdims=True)
-            e1 = np.cross(cy.u, [0.0, 0.0, 1.0] if abs(cy.u[2]) < 0.9 else [1.0, 0.0, 0.0])
-            e1 /= np.linalg.norm(e1)
-            e2 = np.cross(cy.u, e1)
-            arc = (np.arctan2(nn @ e2, nn @ e1) * cy.radius).astype(np.float32)
-            if cy.kind == "pipe":
-                # Concrete weight coat with growth patches, a dusting of sediment on top,
-                # field joints and bracelet anodes at fixed spacing along the line.
-                along = p[:, 0].astype(np.float32)
-                u, v = along, arc
-                col = CONCRETE * (1 + 0.15 * n.fbm(u, v, 0.5, 3, first_octave=24))[:, None]
-                growth = _smoothstep(0.2, 0.7, n.fbm(u, v, 0.35, 3, first_octave=20))[:, None]
-                gcol = np.where((n.sample(u, v, 1.2, 23) > 0)[:, None], GROWTH[0], GROWTH[1])
-                col = col * (1 - growth) + gcol * growth
-                dust = (np.clip(nn[:, 2], 0, 1) ** 6 * 0.6 * _smoothstep(-0.3, 0.5, n.sample(u, v, 0.3, 21)))[:, None]
-                col = col * (1 - dust) + SAND * dust
-                sp_ = pp["joint_spacing_m"]
-                joint = np.mod(along - sp_ * 0.3, sp_) < 0.45
-                anode = np.abs(np.mod(along, 4 * sp_) - 2 * sp_) < 0.25
-                col = np.where(joint[:, None], JOINT, col)
-                col = np.where(anode[:, None], ANODE, col)
-                a_amp, a_speck = 0.35, 0.1
-            else:
-                # Marine growth on steel: white anemones, orange soft coral, brown mussel patches.
-                u = (arc + i * 17.0).astype(np.float32)
-                v = ax.astype(np.float32)
-                base = STEEL * (1 + 0.2 * n.fbm(u, v, 0.4, 2, first_octave=60))[:, None]
-                g1 = _smoothstep(0.2, 0.6, n.fbm(u, v, 0.25, 3, first_octave=62))[:, None]
-                g2 = _smoothstep(0.5, 0.9, n.fbm(u, v, 0.15, 2, first_octave=65))[:, None]
-                g3 = _smoothstep(0.3, 0.8, n.fbm(u, v, 0.6, 2, first_octave=67))[:, None]
-                col = base * (1 - g3) + GROWTH[4] * g3
-                col = col * (1 - g1) + GROWTH[1] * g1
-                col = col * (1 - g2) + GROWTH[0] * g2
-                a_amp, a_speck = 0.4, 0.0
-            albedo[m] = col
-            nrm[m] = nn
-            amp[m] = a_amp
-            speck[m] = a_speck
-            tex_u[m] = u
-            tex_v[m] = v
+        a, u, e1, e2, r, pipe = self._cylinder_table()
+        idx = np.flatnonzero(cyl)
+        w = which.ravel()[idx].astype(np.int64)
+        p = np.stack([P[0].ravel()[idx], P[1].ravel()[idx], P[2].ravel()[idx]], 1).astype(np.float64)
+        ax = axial.ravel()[idx].astype(np.float64)
+        radial = p - a[w] - ax[:, None] * u[w]
+        nn = radial / np.maximum(np.linalg.norm(radial, axis=1, keepdims=True), 1e-12)
+        arc = (np.arctan2(np.einsum("ij,ij->i", nn, e2[w]), np.einsum("ij,ij->i", nn, e1[w])) * r[w]).astype(np.float32)
+        col = np.empty((len(idx), 3), np.float32)
+        tu = np.empty(len(idx), np.float32)
+        tv = np.empty(len(idx), np.float32)
+        am = np.empty(len(idx), np.float32)
+        is_pipe = pipe[w]
+        k = np.flatnonzero(is_pipe)
+        if k.size:
+            # Concrete weight coat with growth patches, a dusting of sediment on top, field
+            # joints and bracelet anodes at fixed spacing along the line.
+            along = p[k, 0].astype(np.float32)
+            uu, vv = along, arc[k]
+            c = CONCRETE * (1 + 0.15 * n.fbm(uu, vv, 0.5, 3, first_octave=24))[:, None]
+            growth = _smoothstep(0.2, 0.7, n.fbm(uu, vv, 0.35, 3, first_octave=20))[:, None]
+            gcol = np.where((n.sample(uu, vv, 1.2, 23) > 0)[:, None], GROWTH[0], GROWTH[1])
+            c = c * (1 - growth) + gcol * growth
+            dust = (np.clip(nn[k, 2], 0, 1) ** 6 * 0.6 * _smoothstep(-0.3, 0.5, n.sample(uu, vv, 0.3, 21)))[:, None]
+            c = c * (1 - dust) + SAND * dust
+            sp_ = pp["joint_spacing_m"]
+            joint = np.mod(along - sp_ * 0.3, sp_) < 0.45
+            anode = np.abs(np.mod(along, 4 * sp_) - 2 * sp_) < 0.25
+            c = np.where(joint[:, None], JOINT, c)
+            col[k] = np.where(anode[:, None], ANODE, c)
+            tu[k], tv[k], am[k] = uu, vv, 0.35
+        k = np.flatnonzero(~is_pipe)
+        if k.size:
+            # Marine growth on steel: white anemones, orange soft coral, brown mussel patches.
+            uu = arc[k] + w[k].astype(np.float32) * 17.0
+            vv = ax[k].astype(np.float32)
+            base = STEEL * (1 + 0.2 * n.fbm(uu, vv, 0.4, 2, first_octave=60))[:, None]
+            g1 = _smoothstep(0.2, 0.6, n.fbm(uu, vv, 0.25, 3, first_octave=62))[:, None]
+            g2 = _smoothstep(0.5, 0.9, n.fbm(uu, vv, 0.15, 2, first_octave=65))[:, None]
+            g3 = _smoothstep(0.3, 0.8, n.fbm(uu, vv, 0.6, 2, first_octave=67))[:, None]
+            c = base * (1 - g3) + GROWTH[4] * g3
+            c = c * (1 - g1) + GROWTH[1] * g1
+            col[k] = c * (1 - g2) + GROWTH[0] * g2
+            tu[k], tv[k], am[k] = uu, vv, 0.4
+        sf = surf.reshape(-1, 4)   # views: remap's outputs are contiguous
+        sf[idx, :3] = col
+        sf[idx, 3] = am
+        geom.reshape(-1, 4)[idx, :3] = nn
+        speck.reshape(-1)[idx] = np.where(is_pipe, np.float32(0.1), np.float32(0.0))
+        tex_u.reshape(-1)[idx] = tu
+        tex_v.reshape(-1)[idx] = tv
 
     # ------------------------------------------------------------------ snow
     def snow(self, k: int, particles: Particles, depth: np.ndarray, L_bg: np.ndarray):
@@ -223,20 +256,19 @@ class Recording:
         R0, c0 = self.path.pose(t - tau / 2)
         R1, c1 = self.path.pose(t + tau / 2)
         X = particles.wrapped(c, R[:, 2])
-        Pc = (X - c) @ R
+        x, y, z = to_camera(X, c, R)
         intr = self.intr
-        near = float(self.spec["snow"]["near_m"])
-        z = Pc[:, 2]
+        near = np.float32(self.spec["snow"]["near_m"])
         # Generous frustum cull (big blurred discs reach in from outside the frame).
-        lim_x = (intr.width / 2 + 300) / intr.fx
-        lim_y = (intr.height / 2 + 300) / intr.fy
-        keep = (z > near) & (z < self.max_range) & (np.abs(Pc[:, 0]) < lim_x * z) & (np.abs(Pc[:, 1]) < lim_y * z)
+        lim_x = np.float32((intr.width / 2 + 300) / intr.fx)
+        lim_y = np.float32((intr.height / 2 + 300) / intr.fy)
+        keep = (z > near) & (z < np.float32(self.max_range)) & (np.abs(x) < lim_x * z) & (np.abs(y) < lim_y * z)
         idx = np.flatnonzero(keep)
-        v = particles.velocity()[idx]
-        Xi = X[idx]
-        P0 = (Xi - v * tau / 2 - c0) @ R0
-        P1 = (Xi + v * tau / 2 - c1) @ R1
-        Pm = Pc[idx]
+        v = particles.velocity(idx) * (tau / 2)
+        Xi = X[:, idx]
+        P0 = np.stack(to_camera(Xi - v, c0, R0), 1)
+        P1 = np.stack(to_camera(Xi + v, c1, R1), 1)
+        Pm = np.stack([x[idx], y[idx], z[idx]], 1).astype(np.float64)
         z = Pm[:, 2]
         z0 = np.maximum(P0[:, 2], near)
         z1 = np.maximum(P1[:, 2], near)
@@ -315,13 +347,14 @@ class Recording:
                 Am = A[m][:, None]
                 L_snow = L_bg[m] * (1 - a) + S[m] * (a / Am)
                 snowy[m] = self.develop(L_snow, k, z[m], self.vignette[m])
-            parts = self._visible(tab, L_bg, k, white, thr)
+            parts = self._visible(tab, L_bg, depth, k, white, thr)
             yield FrameOut(k, float(self.times[k]), (R, c), clean, snowy, depth, alpha.astype(np.float32),
                            parts, int(len(tab["z"])))
             particles.advance(dt)
 
-    def _visible(self, tab, L_bg, k, white, thr) -> np.ndarray:
-        """Particles whose own peak brightening of the display frame reaches ``thr``."""
+    def _visible(self, tab, L_bg, depth, k, white, thr) -> np.ndarray:
+        """Particles in front of the scene at their centre whose own peak brightening of the
+        display frame reaches ``thr``."""
         if len(tab["z"]) == 0:
             return np.zeros((0, 6), np.float32)
         H, W = L_bg.shape[:2]
@@ -333,6 +366,8 @@ class Recording:
         fg = bg * (1 - peak_alpha) + tab["radiance"] * self.wb * g[:, None] * peak_alpha
         contrast = (tone(fg.astype(np.float32), white) - tone(bg.astype(np.float32), white)).mean(1)
         inside = (tab["mid"][:, 0] >= 0) & (tab["mid"][:, 0] < W) & (tab["mid"][:, 1] >= 0) & (tab["mid"][:, 1] < H)
-        vis = inside & (contrast >= thr)
+        dc = depth[v, u]
+        front = (dc == 0) | (tab["z"] < dc)
+        vis = inside & front & (contrast >= thr)
         return np.stack([tab["mid"][vis, 0], tab["mid"][vis, 1], tab["z"][vis], tab["radius"][vis],
                          tab["diam"][vis] * 1e3, contrast[vis]], 1).astype(np.float32)

@@ -200,7 +200,7 @@ class Scene:
         mud = 0.6 * _smoothstep(0.3, 1.1, n.fbm(X, Y, 2.5, 3, first_octave=14))[..., None]
         sand = SAND * (1 + 0.12 * colour_var[..., None]) * (1 - 0.10 * ramp[..., None] * np.sin(phase)[..., None])
         mat[..., :3] = sand * (1 - mud) + MUD * mud
-        mat[..., 3] = 0.28
+        mat[..., 3] = 0.42
         mat[..., 4] = 1.0 - 0.7 * mud[..., 0]
 
         t = _TileBuilder(self, x0, y0, res, X, Y, h, mat)
@@ -326,8 +326,8 @@ class _TileBuilder:
             c = c * (1 - g[..., None]) + gcol * g[..., None]
         m = self.mat[win]
         m[..., :3] = np.where(hit[..., None], c, m[..., :3])
-        m[..., 3] = np.where(hit, 0.4, m[..., 3])
-        m[..., 4] = np.where(hit, 0.15, m[..., 4])
+        m[..., 3] = np.where(hit, 0.5, m[..., 3])
+        m[..., 4] = np.where(hit, 0.3, m[..., 4])
 
     def life(self):
         """Sessile sea life and shell debris on the sand: small colourful flat blobs."""

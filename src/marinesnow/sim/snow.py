@@ -22,7 +22,7 @@ from __future__ import annotations
 import numpy as np
 
 # Stamp sizes (pixels, odd): each particle is drawn in the smallest that holds its footprint.
-STAMPS = (7, 11, 19, 35, 67, 131, 259, 515)
+STAMPS = (5, 7, 11, 19, 35, 67, 131, 259, 515)
 
 
 def sample_diameters(rng: np.random.Generator, n: int, dmin: float, dmax: float, slope: float) -> np.ndarray:
@@ -43,6 +43,14 @@ def power_law_cdf(d, dmin, dmax, slope):
     return (d ** (1 - slope) - a) / (b - a)
 
 
+def to_camera(X, c, R) -> tuple:
+    """World points ``X`` = (x, y, z) arrays -> camera-frame (x, y, z) float32 arrays, for the
+    camera-to-world pose ``(R, c)``. Written out: a BLAS call for a 3x3 product costs more
+    than it saves (and spins threads)."""
+    dx, dy, dz = (X[i] - c[i] for i in range(3))
+    return tuple((R[0, j] * dx + R[1, j] * dy + R[2, j] * dz).astype(np.float32) for j in range(3))
+
+
 class Particles:
     """The particle population of one recording (world frame, metres, seconds).
 
@@ -51,6 +59,9 @@ class Particles:
     their cube is small and holds few of them; large ones get a large cube). Together the
     classes give the power-law size distribution at ``density_per_m3`` everywhere inside the
     smallest cube, and the right density of each size class wherever it can be seen.
+
+    State as structure of arrays: ``pos`` (3, n) float64 (unwrapped world positions),
+    ``vel`` (3, n) float32 (turbulent velocities).
     """
 
     def __init__(self, p: dict, centre: np.ndarray, forward: np.ndarray):
@@ -65,44 +76,54 @@ class Particles:
             frac = power_law_cdf(hi, dmin, dmax, slope) - power_law_cdf(lo, dmin, dmax, slope)
             n = int(self.rng.poisson(p["density_per_m3"] * frac * L ** 3))
             c = self.box_centre(centre, forward, L)
-            pos.append(c + self.rng.uniform(-L / 2, L / 2, (n, 3)))
+            pos.append(c[:, None] + self.rng.uniform(-L / 2, L / 2, (3, n)))
             diam.append(sample_diameters(self.rng, n, lo, hi, slope))
             size.append(np.full(n, L))
-        self.pos = np.concatenate(pos)
+        self.pos = np.concatenate(pos, 1)
         self.diam = np.concatenate(diam)
-        self.box = np.concatenate(size)[:, None]
+        self.box = np.concatenate(size)
         n = self.n = len(self.diam)
         self.albedo = np.minimum(p["albedo_median"] * np.exp(p["albedo_sigma"] * self.rng.standard_normal(n)), 1.0)
-        self.sigma = float(p["turbulence_mps"])
+        self.sigma = np.float32(p["turbulence_mps"])
         self.tau = float(p["turbulence_tau_s"])
-        self.vel = self.sigma * self.rng.standard_normal((n, 3))   # stationary OU start
+        self.vel = self.sigma * self.rng.standard_normal((3, n), dtype=np.float32)   # stationary OU start
         self.drift = np.asarray(p["current_mps"], np.float64) + np.array([0, 0, -p["sink_mps"]])
+        self._boxes = np.unique(self.box)
 
     @staticmethod
     def box_centre(centre, forward, L):
         """Each cube sits ahead of the camera, its back face a little behind the lens, so that
         its far faces (where particles wrap around) lie beyond the range they can be seen at."""
-        return np.asarray(centre) + np.asarray(forward) * (0.5 * L - 0.8)
+        return np.asarray(centre, np.float64) + np.asarray(forward, np.float64) * (0.5 * L - 0.8)
 
-    def velocity(self) -> np.ndarray:
-        return self.drift + self.vel
+    def velocity(self, idx=None) -> np.ndarray:
+        """Velocities (3, n) (or of the particles ``idx``): current, sinking and turbulence."""
+        v = self.vel if idx is None else self.vel[:, idx]
+        return self.drift[:, None] + v
 
     def advance(self, dt: float) -> None:
         """Move by ``dt`` seconds (exact OU update of the turbulent velocities)."""
         if self.n == 0:
             return
-        a = np.exp(-dt / self.tau)
+        a = np.float32(np.exp(-dt / self.tau))
         v_old = self.vel
-        self.vel = a * v_old + self.sigma * np.sqrt(1 - a * a) * self.rng.standard_normal((self.n, 3))
-        self.pos += (self.drift + 0.5 * (v_old + self.vel)) * dt
+        self.vel = a * v_old + (self.sigma * np.float32(np.sqrt(1 - a * a))) \
+            * self.rng.standard_normal((3, self.n), dtype=np.float32)
+        mean_v = np.float32(0.5 * dt) * (v_old + self.vel)
+        for i in range(3):
+            self.pos[i] += self.drift[i] * dt + mean_v[i]
 
     def wrapped(self, centre: np.ndarray, forward: np.ndarray) -> np.ndarray:
-        """Positions folded into each particle's cube around the camera (stored positions are
-        unwrapped)."""
-        c = self.box_centre(centre, forward, self.box)          # (n, 3)
-        rel = self.pos - c + 0.5 * self.box
-        rel -= np.floor(rel / self.box) * self.box
-        return c + rel - 0.5 * self.box
+        """Positions (3, n) folded into each particle's cube around the camera (the stored
+        positions stay unwrapped)."""
+        out = np.empty_like(self.pos)
+        for L in self._boxes:
+            m = self.box == L if len(self._boxes) > 1 else slice(None)
+            c = self.box_centre(centre, forward, L)
+            rel = self.pos[:, m] - (c - 0.5 * L)[:, None]
+            rel -= np.floor(rel * (1.0 / L)) * L
+            out[:, m] = rel + (c - 0.5 * L)[:, None]
+        return out
 
 
 def footprint_radius(diam, z, fx, optics):
@@ -132,48 +153,67 @@ def splat(a: np.ndarray, b: np.ndarray, radius: np.ndarray, area: np.ndarray, ra
     kmax = np.zeros(n)
     if n == 0:
         return np.zeros((H, W, 3), np.float32), np.zeros((H, W), np.float32), kmax
+    a = a.astype(np.float32)
+    b = b.astype(np.float32)
+    # A pixel integrates light over its area: combine the footprint with the pixel's own
+    # extent, so that no particle falls between pixel centres, however small.
+    radius = np.sqrt(radius.astype(np.float32) ** 2 + np.float32(0.25))
     seg = b - a
     length = np.hypot(seg[:, 0], seg[:, 1])
-    soft = 0.6 + 0.3 * radius  # defocused discs have soft edges
-    extent = radius + 1.5 * soft + 0.5 * length + 1.0
+    soft = np.float32(0.6) + np.float32(0.3) * radius  # defocused discs have soft edges
+    # The kernel is zero beyond radius + soft/2 from the motion segment; one pixel of margin
+    # for the stamp's integer centre.
+    extent = radius + 0.5 * soft + 0.5 * length + 1.0
     mid = 0.5 * (a + b)
     size = 2 * np.ceil(extent) + 1
     bucket = np.searchsorted(np.asarray(STAMPS), size)
-    far = np.where(depth > 0, depth, np.inf).ravel()
+    far = np.where(depth > 0, depth, np.inf).astype(np.float32).ravel()
+    z = np.asarray(z, np.float32)
+    area = np.asarray(area, np.float32)
+    rimf = np.float32(rim)
+    idx_all, w_all, a_all = [], [], []
     for bi in np.unique(bucket):
         sel = np.flatnonzero(bucket == bi)
         if bi >= len(STAMPS):
-            sel = sel[:0]  # larger than the largest stamp: fills the frame; not drawn
-            continue
+            continue  # larger than the largest stamp: fills the frame; not drawn
         s = STAMPS[bi]
         h = s // 2
-        off = np.arange(-h, h + 1, dtype=np.float64)
+        off = np.arange(-h, h + 1, dtype=np.int64)
         c0 = np.floor(mid[sel]).astype(np.int64)                # stamp centre pixel
-        px = c0[:, 0, None, None] + off[None, None, :].astype(np.int64)
-        py = c0[:, 1, None, None] + off[None, :, None].astype(np.int64)
+        px = c0[:, 0, None, None] + off[None, None, :]
+        py = c0[:, 1, None, None] + off[None, :, None]
         # Distance from each pixel centre to the particle's motion segment.
-        qx = px - a[sel, 0, None, None]
-        qy = py - a[sel, 1, None, None]
+        qx = (px - a[sel, 0, None, None]).astype(np.float32)
+        qy = (py - a[sel, 1, None, None]).astype(np.float32)
         sx, sy = seg[sel, 0, None, None], seg[sel, 1, None, None]
-        ll = np.maximum(sx * sx + sy * sy, 1e-12)
+        ll = np.maximum(sx * sx + sy * sy, np.float32(1e-12))
         tt = np.clip((qx * sx + qy * sy) / ll, 0.0, 1.0)
         dx, dy = qx - tt * sx, qy - tt * sy
         dist = np.sqrt(dx * dx + dy * dy)
         R = radius[sel, None, None]
-        k = np.clip((R - dist) / soft[sel, None, None] + 0.5, 0.0, 1.0)
+        k = np.clip((R - dist) / soft[sel, None, None] + np.float32(0.5), 0.0, 1.0)
         # Spherical aberration of a defocused lens: the disc's rim is a little brighter.
-        big = np.clip((R - 2.0) / 4.0, 0.0, 1.0)
-        k = k * (1 + rim * big * np.clip(dist / R, 0, 1) ** 4)
-        k /= np.maximum(k.sum(axis=(1, 2), keepdims=True), 1e-12)
+        if R.size and float(R.max()) > 2.0:
+            big = np.clip((R - 2.0) / 4.0, 0.0, 1.0)
+            q = np.clip(dist / R, 0, 1)
+            q2 = q * q
+            k = k * (1 + rimf * big * q2 * q2)
+        k /= np.maximum(k.sum(axis=(1, 2), keepdims=True), np.float32(1e-12))
         kmax[sel] = k.max(axis=(1, 2))
         inb = (px >= 0) & (px < W) & (py >= 0) & (py < H)
         flat = np.where(inb, py * W + px, 0)
         vis = inb & (z[sel, None, None] < far[flat])
-        alpha = (k * area[sel, None, None])[vis]
-        idx = flat[vis]
-        wrad = radiance[sel][:, None, None, :] * (k * area[sel, None, None])[..., None]
-        wrad = wrad[vis]
+        ka = k * area[sel, None, None]
+        owner = np.broadcast_to(np.arange(len(sel))[:, None, None], ka.shape)[vis]
+        kav = ka[vis]
+        idx_all.append(flat[vis])
+        a_all.append(kav)
+        w_all.append(radiance[sel].astype(np.float32)[owner] * kav[:, None])
+    if idx_all:
+        idx = np.concatenate(idx_all)
+        alpha = np.concatenate(a_all)
+        wrad = np.concatenate(w_all)
         for ch in range(3):
-            S[ch] += np.bincount(idx, wrad[:, ch], minlength=H * W)
-        S[3] += np.bincount(idx, alpha, minlength=H * W)
+            S[ch] = np.bincount(idx, wrad[:, ch], minlength=H * W)
+        S[3] = np.bincount(idx, alpha, minlength=H * W)
     return (S[:3].T.reshape(H, W, 3).astype(np.float32), S[3].reshape(H, W).astype(np.float32), kmax)

@@ -1,0 +1,12 @@
+"""Rule `simulate`: render one synthetic recording (see workflow/rules/simulate.smk)."""
+from pathlib import Path
+
+from marinesnow import logs
+from marinesnow.errors import exit_on_user_error
+from marinesnow.sim import simulate_recording
+
+with exit_on_user_error(), logs.rule(snakemake) as log:
+    out_dir = Path(snakemake.output.video).parent
+    meta = simulate_recording(dict(snakemake.params.spec), out_dir, snakemake.params.name)
+    log.info("%s: %d frames %dx%d, %.1f visible particles per frame", out_dir, meta["frame_count"],
+             meta["width"], meta["height"], meta["visible_particles_mean"])

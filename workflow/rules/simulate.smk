@@ -1,0 +1,36 @@
+# Stage 0: render the synthetic recordings (the embedded demo) with their ground truth.
+#   {simulate.out_dir}/{name}/{video.mkv, clean.mkv, poses.txt, intrinsics.json, depth.npz,
+#   snow.npz, meta.json}; one job per recording, run when a later rule asks for its files.
+
+import re
+
+SIM = config.get("simulate") or {}
+SIM_DIR = SIM.get("out_dir", "resources/demo")
+SIM_RECORDINGS = SIM.get("recordings") or {}
+SIM_FILES = ["video.mkv", "clean.mkv", "poses.txt", "intrinsics.json", "depth.npz", "snow.npz", "meta.json"]
+
+
+def sim_spec(wildcards):
+    try:
+        return SIM_RECORDINGS[wildcards.sim]
+    except KeyError:
+        raise ValueError(f"no simulate.recordings.{wildcards.sim} in the config "
+                         f"(known: {', '.join(SIM_RECORDINGS) or 'none'})")
+
+
+rule simulate:
+    output:
+        **{f.split(".")[0]: f"{SIM_DIR}/{{sim}}/{f}" for f in SIM_FILES},
+    params:
+        spec=sim_spec,  # every key: a change reruns the recording
+        name=lambda wc: wc.sim,
+    log:
+        "results/logs/simulate/{sim}.log",
+    wildcard_constraints:
+        sim="|".join(map(re.escape, SIM_RECORDINGS)) or "NO_RECORDINGS",
+    threads: 1
+    resources:
+        mem_mb=3000,
+        runtime=30,
+    script:
+        "../../scripts/simulate.py"
