@@ -6,9 +6,51 @@
 seed: 0
 
 # ---------------------------------------------------------------- synthetic demo footage
+# Rendered by the `simulate` rule (marinesnow.sim) into {out_dir}/{name}/: video.mkv (snowy),
+# clean.mkv (its clean twin), poses.txt (TUM), intrinsics.json, depth.npz, snow.npz, meta.json.
+# Every key of a recording is optional (defaults: marinesnow.sim.presets.DEFAULTS; all keys in
+# workflow/schemas/config.schema.yaml). One scene (scene.seed) is shared by all of them; start_x_m
+# picks the stretch of pipeline a recording sees.
 simulate:
   out_dir: resources/demo
-  recordings: {}
+  recordings:
+    survey_lowsnow:          # clean reference footage: a long survey along the pipeline, little snow
+      path: survey
+      duration_s: 48
+      start_x_m: 0
+      path_seed: 1
+      depth_every: 50
+      snow: {density_per_m3: 40, seed: 11}
+    hover_heavysnow:         # the snow-mask source: static camera, heavy snow drifting in a current
+      path: hover
+      duration_s: 24
+      start_x_m: 21
+      depth_every: 0
+      camera: {altitude_m: 1.5, heading_deg: 25, pitch_deg: 40}
+      snow: {density_per_m3: 1500, seed: 12, current_mps: [0.05, 0.02, 0.0]}
+    eval_heavy:              # evaluation: another stretch of the pipeline, heavy snow ...
+      path: survey
+      duration_s: 10
+      start_x_m: 34
+      path_seed: 3
+      depth_every: 10
+      snow: {density_per_m3: 900, seed: 13}
+    eval_light:              # ... and the same stretch (same clean twin) with light snow
+      path: survey
+      duration_s: 10
+      start_x_m: 34
+      path_seed: 3
+      depth_every: 10
+      snow: {density_per_m3: 120, seed: 14}
+    paper_survey:            # full size (2048x1080 @ 25 fps), on request only:
+      preset: paper          #   marinesnow simulate --only paper_survey
+      optional: true
+      path: survey
+      duration_s: 10
+      start_x_m: 34
+      path_seed: 3
+      depth_every: 25
+      snow: {density_per_m3: 900, seed: 15}
 
 # ---------------------------------------------------------------- recordings
 # id -> a video file (MP4/MOV/MKV...) or a folder of frames (sorted by name) with its fps.

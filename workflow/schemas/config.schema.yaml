@@ -38,9 +38,186 @@ properties:
     default: 0
     description: master seed; every random choice of the pipeline derives from it
 
+  # ------------------------------------------------ simulate (owner: sim)
   simulate:
     type: object
-    description: synthetic demo recordings rendered by the 'simulate' rule
+    default: {}
+    additionalProperties: false
+    description: >
+      Synthetic recordings rendered by the 'simulate' rule (marinesnow.sim): snowy video, its
+      clean twin, camera poses (TUM), intrinsics, depth and the snow layer's ground truth, in
+      {out_dir}/{name}/. A recording is rendered when a rule needs its files (or by
+      'marinesnow simulate'). Every key of a recording is optional: defaults come from the
+      preset, then from marinesnow.sim.presets.DEFAULTS, and are checked there.
+    properties:
+      out_dir:
+        type: string
+        minLength: 1
+        default: resources/demo
+        description: folder of the rendered recordings (one subfolder per name)
+      recordings:
+        type: object
+        default: {}
+        description: name -> recording spec
+        propertyNames: {$ref: "#/$defs/id"}
+        additionalProperties:
+          type: object
+          additionalProperties: false
+          description: one synthetic recording (values outside the ranges below are refused with the key named)
+          properties:
+            preset: {enum: [demo, paper], description: "frame size and rate: demo 640x360 @ 10 fps (default), paper 2048x1080 @ 25 fps"}
+            path: {enum: [survey, hover], description: "survey: along the pipeline at speed_mps with gentle yaw, pitch and heave (default); hover: static camera"}
+            duration_s: {type: number, exclusiveMinimum: 0, description: "length in seconds (default 10)"}
+            fps: {type: number, exclusiveMinimum: 0, description: frame rate (default from the preset)}
+            width: {type: integer, minimum: 16, description: frame width (default from the preset)}
+            height: {type: integer, minimum: 16, description: frame height (default from the preset)}
+            start_x_m: {type: number, description: "where along the pipeline the recording starts: the region of the scene (default 0)"}
+            path_seed: {type: integer, minimum: 0, description: "seed of the vehicle's wobble (default 0)"}
+            depth_every: {type: integer, minimum: 0, description: "store depth for every n-th frame; 0 none (default 10)"}
+            max_range_m: {type: number, exclusiveMinimum: 0, description: "z-depth beyond which rays count as open water (default 9)"}
+            exposure_s: {type: number, exclusiveMinimum: 0, description: "shutter time: the motion blur of the snow (default 0.02)"}
+            optional: {type: boolean, description: "true: 'marinesnow simulate' renders it only when named with --only (default false)"}
+            camera:
+              type: object
+              additionalProperties: false
+              description: the vehicle and its camera
+              properties:
+                hfov_deg: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 170, description: "horizontal field of view in water (default 72)"}
+                altitude_m: {type: number, exclusiveMinimum: 0, description: "height above the mean seabed (default 1.7)"}
+                lateral_m: {type: number, description: "offset from the pipeline axis, negative to its right (default -1.4)"}
+                heading_deg: {type: number, description: "yaw from the pipeline direction, positive towards it (default 20)"}
+                pitch_deg: {type: number, description: "down-tilt (default 36)"}
+                speed_mps: {type: number, minimum: 0, description: "survey speed (default 0.33)"}
+                jitter_px: {type: number, minimum: 0, description: "hover: RMS attitude jitter in pixels (default 0)"}
+                wander:
+                  type: object
+                  additionalProperties: false
+                  description: "survey wobble amplitudes (defaults: yaw 4, pitch 2.5, roll 1.2 deg; heave 0.08, sway 0.12 m; speed 20 %)"
+                  properties:
+                    yaw_deg: {type: number, minimum: 0}
+                    pitch_deg: {type: number, minimum: 0}
+                    roll_deg: {type: number, minimum: 0}
+                    heave_m: {type: number, minimum: 0}
+                    sway_m: {type: number, minimum: 0}
+                    speed_frac: {type: number, minimum: 0}
+            optics:
+              type: object
+              additionalProperties: false
+              properties:
+                focus_m: {type: number, exclusiveMinimum: 0, description: "focus distance (default 1.6)"}
+                aperture_m: {type: number, minimum: 0, description: "effective aperture diameter: defocus blur of near particles (default 0.012)"}
+                psf_mrad: {type: number, minimum: 0, description: "lens blur, angular radius (default 1.2)"}
+            scene:
+              type: object
+              additionalProperties: false
+              description: the seabed, pipeline, cable and jacket (one scene per seed; recordings share it)
+              properties:
+                seed: {type: integer, minimum: 0, description: "scene seed (default 0)"}
+                grid_m: {type: number, exclusiveMinimum: 0, description: "heightfield grid spacing (default 0.02)"}
+                pipeline:
+                  type: object
+                  additionalProperties: false
+                  properties:
+                    radius_m: {type: number, exclusiveMinimum: 0}
+                    burial_m: {type: number, minimum: 0}
+                    meander_m: {type: number, minimum: 0}
+                    meander_period_m: {type: number, exclusiveMinimum: 0}
+                    joint_spacing_m: {type: number, exclusiveMinimum: 0}
+                cable:
+                  type: object
+                  additionalProperties: false
+                  properties:
+                    radius_m: {type: number, exclusiveMinimum: 0}
+                    offset_m: {type: number}
+                legs:
+                  type: object
+                  additionalProperties: false
+                  properties:
+                    first_x_m: {type: number}
+                    spacing_m: {type: number, exclusiveMinimum: 0}
+                    offset_m: {type: number}
+                    radius_m: {type: number, exclusiveMinimum: 0}
+                    brace_radius_m: {type: number, exclusiveMinimum: 0}
+                ripples:
+                  type: object
+                  additionalProperties: false
+                  properties:
+                    wavelength_m: {type: number, exclusiveMinimum: 0}
+                    height_m: {type: number, minimum: 0}
+                rocks:
+                  type: object
+                  additionalProperties: false
+                  properties:
+                    cobbles_per_m2: {type: number, minimum: 0}
+                    boulders_per_100m2: {type: number, minimum: 0}
+                    life_per_m2: {type: number, minimum: 0}
+            water:
+              type: object
+              additionalProperties: false
+              properties:
+                attenuation_per_m: {type: array, items: {type: number}, minItems: 3, maxItems: 3, description: "beam attenuation (R, G, B) per metre, red largest (default [0.6, 0.26, 0.3])"}
+                backscatter_per_m: {type: array, items: {type: number}, minItems: 3, maxItems: 3, description: "scattering coefficient (R, G, B) per metre: the veil (default [0.025, 0.045, 0.045])"}
+                phase_g: {type: number, minimum: 0, exclusiveMaximum: 1, description: "Henyey-Greenstein asymmetry (default 0.8)"}
+                ambient: {type: array, items: {type: number}, minItems: 3, maxItems: 3, description: "radiance of open water from residual daylight"}
+            lamps:
+              type: object
+              additionalProperties: false
+              description: two vehicle lamps beside the camera (inverse-square falloff, hot spot and flood cone)
+              properties:
+                separation_m: {type: number, minimum: 0}
+                above_m: {type: number}
+                forward_m: {type: number}
+                toe_out_deg: {type: number}
+                tilt_down_deg: {type: number}
+                power: {type: number, exclusiveMinimum: 0}
+                spot_deg: {type: number, exclusiveMinimum: 0}
+                beam_deg: {type: number, exclusiveMinimum: 0}
+                spot_fraction: {type: number, minimum: 0, maximum: 1}
+                colour: {type: array, items: {type: number}, minItems: 3, maxItems: 3}
+            sensor:
+              type: object
+              additionalProperties: false
+              properties:
+                seed: {type: integer, minimum: 0, description: "seed of the sensor noise and the flicker (default 0)"}
+                exposure: {type: number, exclusiveMinimum: 0, description: "relative to the automatic exposure (default 1)"}
+                white: {type: number, exclusiveMinimum: 0, description: "tone curve: the scene value shown as white (default 3)"}
+                white_balance: {type: array, items: {type: number}, minItems: 3, maxItems: 3}
+                vignetting: {type: number, minimum: 0, maximum: 1, description: "relative light loss in the corners (default 0.45)"}
+                noise_shot: {type: number, minimum: 0, description: "noise variance per unit signal, display scale"}
+                noise_read: {type: number, minimum: 0, description: "noise floor (std), display scale"}
+                flicker: {type: number, minimum: 0, description: "relative std of the lamps' exposure flicker (default 0.008)"}
+                flicker_tau_s: {type: number, exclusiveMinimum: 0}
+            snow:
+              type: object
+              additionalProperties: false
+              description: the marine snow particles
+              properties:
+                seed: {type: integer, minimum: 0, description: "particle seed (default 1)"}
+                density_per_m3: {type: number, minimum: 0, description: "particles (of any size in range) per cubic metre (default 20)"}
+                size_min_mm: {type: number, exclusiveMinimum: 0, description: "smallest diameter (default 0.4)"}
+                size_max_mm: {type: number, exclusiveMinimum: 0, description: "largest diameter (default 15)"}
+                size_slope: {type: number, minimum: 0, description: "power-law exponent of the size distribution, n(d) ~ d^-slope (default 2.7)"}
+                albedo_median: {type: number, exclusiveMinimum: 0, maximum: 1}
+                albedo_sigma: {type: number, minimum: 0, description: log-normal spread of the particles' albedo}
+                current_mps: {type: array, items: {type: number}, minItems: 3, maxItems: 3, description: "uniform current (world x, y, z) (default [0.03, 0.012, 0])"}
+                sink_mps: {type: number, minimum: 0, description: "sinking speed: near-neutral buoyancy (default 0.002)"}
+                turbulence_mps: {type: number, minimum: 0, description: "RMS turbulent velocity per axis (default 0.012)"}
+                turbulence_tau_s: {type: number, exclusiveMinimum: 0, description: "correlation time of the turbulent velocities (default 1.5)"}
+                class_edges_mm:
+                  type: array
+                  items: {type: number, exclusiveMinimum: 0}
+                  minItems: 2
+                  maxItems: 2
+                  description: size classes for the particle cubes (upper diameters)
+                box_m:
+                  type: array
+                  items: {type: number, exclusiveMinimum: 0}
+                  minItems: 3
+                  maxItems: 3
+                  description: side of each size class's cube around the camera
+                near_m: {type: number, minimum: 0, description: "no particle closer than this (the port)"}
+                visible_threshold: {type: number, minimum: 0, description: "display contrast (0-1) from which a particle counts as visible in snow.npz (default 0.012)"}
+                rim: {type: number, minimum: 0, description: "bokeh rim brightening of defocused discs"}
 
   recordings:
     type: object
