@@ -1,0 +1,183 @@
+"""Modulated deformable convolution (DCNv2), with ``torchvision.ops.deform_conv2d`` semantics.
+
+:func:`deform_conv2d` takes the same arguments as torchvision's and gives the same result:
+
+* ``input`` ``(B, C_in, H, W)``; ``weight`` ``(C_out, C_in / groups, kh, kw)``; ``bias`` ``(C_out,)``;
+* ``offset`` ``(B, 2·G·kh·kw, H_out, W_out)``: for offset group ``g`` (input channels
+  ``g·C_in/G …``) and kernel position ``k = i·kw + j``, channel ``2(g·kh·kw + k)`` is the row
+  offset Δy and the next one the column offset Δx, in pixels;
+* ``mask`` ``(B, G·kh·kw, H_out, W_out)`` or None (DCNv1): the modulation of each sample.
+
+Output ``(B, C_out, H_out, W_out)``. Sample ``(g, k)`` of output pixel ``(y, x)`` reads the
+input bilinearly at ``(y·s_h − p_h + i·d_h + Δy, x·s_w − p_w + j·d_w + Δx)``; neighbours of a
+sample that fall outside the image count as zero, and a sample at or beyond one pixel outside
+reads zero.
+
+It uses torchvision's kernel when torchvision imports, and otherwise the pure PyTorch one here
+(:func:`deform_conv2d_torch`: ``grid_sample`` with zero padding and ``align_corners=True``,
+which is the same bilinear rule, then one matrix product with the weight), so the model
+runs wherever torch does, with the same weights.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+from torch.nn.modules.utils import _pair
+
+
+def _torchvision_deform_conv2d():
+    try:
+        from torchvision.ops import deform_conv2d
+    except Exception:  # absent, or built against another torch ("operator torchvision::nms does not exist")
+        return None
+    return deform_conv2d
+
+
+_TV = _torchvision_deform_conv2d()
+
+
+def backend() -> str:
+    """``"torchvision"`` or ``"torch"``: which kernel :func:`deform_conv2d` uses."""
+    return "torchvision" if _TV is not None else "torch"
+
+
+def deform_conv2d(input, offset, weight, bias=None, stride=1, padding=0, dilation=1, mask=None):
+    """Deformable convolution v1/v2 (see the module docstring)."""
+    if _TV is not None:
+        return _TV(input, offset, weight, bias=bias, stride=stride, padding=padding, dilation=dilation, mask=mask)
+    return deform_conv2d_torch(input, offset, weight, bias, stride, padding, dilation, mask)
+
+
+def _out_size(size, k, s, p, d):
+    return (size + 2 * p - d * (k - 1) - 1) // s + 1
+
+
+def deform_conv2d_torch(input, offset, weight, bias=None, stride=1, padding=0, dilation=1, mask=None):
+    """The pure PyTorch kernel (any device, autograd through ``grid_sample``)."""
+    sh, sw = _pair(stride)
+    ph, pw = _pair(padding)
+    dh, dw = _pair(dilation)
+    B, C, H, W = input.shape
+    cout, cg, kh, kw = weight.shape
+    K = kh * kw
+    groups = C // cg
+    if cg * groups != C:
+        raise ValueError(f"weight expects {cg} input channels per group, which does not divide {C}")
+    oh, ow = _out_size(H, kh, sh, ph, dh), _out_size(W, kw, sw, pw, dw)
+    if offset.shape[0] != B or offset.shape[1] % (2 * K) or offset.shape[2:] != (oh, ow):
+        raise ValueError(f"offset must be (B={B}, 2·G·{K}, {oh}, {ow}), got {tuple(offset.shape)}")
+    G = offset.shape[1] // (2 * K)
+    if C % G:
+        raise ValueError(f"{G} offset groups do not divide {C} input channels")
+    if mask is not None and tuple(mask.shape) != (B, G * K, oh, ow):
+        raise ValueError(f"mask must be ({B}, {G * K}, {oh}, {ow}), got {tuple(mask.shape)}")
+
+    # Sampling positions in input pixels: (B, G, K, oh, ow) for rows and for columns.
+    off = offset.view(B, G, K, 2, oh, ow)
+    dt = offset.dtype
+    ky = (torch.arange(kh, device=input.device, dtype=dt) * dh).repeat_interleave(kw)  # (K,)
+    kx = (torch.arange(kw, device=input.device, dtype=dt) * dw).repeat(kh)
+    by = torch.arange(oh, device=input.device, dtype=dt) * sh - ph
+    bx = torch.arange(ow, device=input.device, dtype=dt) * sw - pw
+    py = off[:, :, :, 0] + ky.view(1, 1, K, 1, 1) + by.view(1, 1, 1, oh, 1)
+    px = off[:, :, :, 1] + kx.view(1, 1, K, 1, 1) + bx.view(1, 1, 1, 1, ow)
+
+    x = input.view(B * G, C // G, H, W)
+    # align_corners=True maps pixel p to -1 + 2p/(size-1); a 1-pixel axis gets a zero pixel
+    # beside it, which is what the zero padding reads there anyway.
+    if H == 1:
+        x, H = F.pad(x, (0, 0, 0, 1)), 2
+    if W == 1:
+        x, W = F.pad(x, (0, 1)), 2
+    grid = torch.stack((px * (2.0 / (W - 1)) - 1.0, py * (2.0 / (H - 1)) - 1.0), dim=-1)
+    grid = grid.view(B * G, K * oh, ow, 2).to(input.dtype)
+    cols = F.grid_sample(x, grid, mode="bilinear", padding_mode="zeros", align_corners=True)
+    cols = cols.view(B, G, C // G, K, oh * ow)
+    if mask is not None:
+        cols = cols * mask.view(B, G, 1, K, oh * ow).to(cols.dtype)
+    # (B, groups, C/groups · K, P) against (groups, C_out/groups, C/groups · K).
+    cols = cols.reshape(B, groups, cg * K, oh * ow)
+    out = torch.matmul(weight.reshape(groups, cout // groups, cg * K), cols)
+    out = out.reshape(B, cout, oh, ow)
+    if bias is not None:
+        out = out + bias.view(1, -1, 1, 1)
+    return out
+
+
+def deform_conv2d_loop(input, offset, weight, bias=None, stride=1, padding=0, dilation=1, mask=None):
+    """A slow, obvious per-pixel, per-tap loop (float64 inside): the tests' reference."""
+    sh, sw = _pair(stride)
+    ph, pw = _pair(padding)
+    dh, dw = _pair(dilation)
+    B, C, H, W = input.shape
+    cout, cg, kh, kw = weight.shape
+    groups = C // cg
+    K = kh * kw
+    oh, ow = _out_size(H, kh, sh, ph, dh), _out_size(W, kw, sw, pw, dw)
+    G = offset.shape[1] // (2 * K)
+    x = input.double()
+    out = torch.zeros(B, cout, oh, ow, dtype=torch.float64)
+
+    def pixel(b, c, yy, xx):
+        return x[b, c, yy, xx] if 0 <= yy < H and 0 <= xx < W else 0.0
+
+    def sample(b, c, y, xq):
+        if y <= -1 or y >= H or xq <= -1 or xq >= W:
+            return 0.0
+        y0, x0 = math.floor(y), math.floor(xq)
+        ly, lx = y - y0, xq - x0
+        return ((1 - ly) * (1 - lx) * pixel(b, c, y0, x0) + (1 - ly) * lx * pixel(b, c, y0, x0 + 1)
+                + ly * (1 - lx) * pixel(b, c, y0 + 1, x0) + ly * lx * pixel(b, c, y0 + 1, x0 + 1))
+
+    for b in range(B):
+        for o in range(cout):
+            grp = o // (cout // groups)
+            for oy in range(oh):
+                for ox in range(ow):
+                    acc = 0.0 if bias is None else float(bias[o])
+                    for ci in range(cg):
+                        c = grp * cg + ci
+                        g = c // (C // G)
+                        for i in range(kh):
+                            for j in range(kw):
+                                k = i * kw + j
+                                y = oy * sh - ph + i * dh + float(offset[b, 2 * (g * K + k), oy, ox])
+                                xq = ox * sw - pw + j * dw + float(offset[b, 2 * (g * K + k) + 1, oy, ox])
+                                m = 1.0 if mask is None else float(mask[b, g * K + k, oy, ox])
+                                acc += float(weight[o, ci, i, j]) * m * sample(b, c, y, xq)
+                    out[b, o, oy, ox] = acc
+    return out.to(input.dtype)
+
+
+class ModulatedDeformConv2d(nn.Module):
+    """DCNv2 with its offsets and masks predicted from a guide feature (EDVR's DCNv2Pack).
+
+    ``forward(x, guide)``: a 3×3 conv of ``guide`` gives, per deformable group and kernel
+    tap, an offset (Δy, Δx) and a mask logit; it starts at zero (offsets 0, masks ½), so the
+    layer starts as a plain convolution.
+    """
+
+    def __init__(self, in_ch: int, out_ch: int, kernel_size: int = 3, stride: int = 1, padding: int = 1,
+                 dilation: int = 1, deformable_groups: int = 8, guide_ch: int | None = None):
+        super().__init__()
+        if in_ch % deformable_groups:
+            raise ValueError(f"{deformable_groups} deformable groups do not divide {in_ch} channels")
+        self.stride, self.padding, self.dilation = stride, padding, dilation
+        self.groups = deformable_groups
+        self.weight = nn.Parameter(torch.empty(out_ch, in_ch, kernel_size, kernel_size))
+        self.bias = nn.Parameter(torch.zeros(out_ch))
+        nn.init.uniform_(self.weight, -1 / math.sqrt(in_ch * kernel_size ** 2), 1 / math.sqrt(in_ch * kernel_size ** 2))
+        k2 = kernel_size * kernel_size
+        self.conv_offset = nn.Conv2d(guide_ch or in_ch, deformable_groups * 3 * k2, 3, 1, 1)
+        nn.init.zeros_(self.conv_offset.weight)
+        nn.init.zeros_(self.conv_offset.bias)
+
+    def forward(self, x: torch.Tensor, guide: torch.Tensor) -> torch.Tensor:
+        o = self.conv_offset(guide)
+        n = self.groups * self.weight.shape[2] * self.weight.shape[3]
+        offset, mask = o[:, : 2 * n], torch.sigmoid(o[:, 2 * n:])
+        return deform_conv2d(x, offset, self.weight, self.bias, self.stride, self.padding, self.dilation, mask)
