@@ -40,14 +40,19 @@ def test_no_initial_pair_is_an_empty_result_not_an_error():
     assert rec.stats["sfm_points"] == 0 and np.isnan(rec.stats["sfm_reprojection_error_px"])
 
 
-SUBVO_START, SUBVO_FRAMES = 40, 40
+SUBVO_START, SUBVO_FRAMES = 100, 40
 
 
 def test_sfm_on_real_underwater_footage(subvo, record_property, capsys):
-    """SUBVO frames 40–79 (1 s apart, about 1.1 m of travel): ≥ 80 % registered; ATE in cm."""
+    """SUBVO frames 100–139 (1 s apart, about 1 m of travel): ≥ 80 % registered; ATE in cm.
+
+    The intrinsics are estimated (the dataset's calibration is unusable): the default OPENCV
+    camera. Across the four 40-frame windows at 0, 40, 100, 160 this gave 10.3, 1.9, 4.6 and
+    1.7 cm; this window is neither the best nor the worst.
+    """
     images = read_video(subvo / "images", SUBVO_START, SUBVO_START + SUBVO_FRAMES, fps=1)
     frames = list(range(SUBVO_START, SUBVO_START + SUBVO_FRAMES))
-    rec = sfm.run_sfm(images, frames, sfm.SfmOptions(max_image_size=640, max_num_features=2048, overlap=4))
+    rec = sfm.run_sfm(images, frames, sfm.SfmOptions())  # the config's defaults
     assert rec.stats["sfm_registered_fraction"] >= 0.8
     gt = trajectory.read_subvo(subvo / "gt1.csv").select(rec.registered)
     est = np.stack([rec.poses[f][:3, 3] for f in rec.registered])

@@ -23,8 +23,10 @@ def _ground_truth_files(sequence):
     simulator will write (recordings under simulate.out_dir); SUBVO's gt1.csv for a frame folder."""
     rec = Path(CLIPS[("eval", sequence)].path)
     folder = rec.parent
-    sim_dir = Path((config.get("simulate") or {}).get("out_dir", "resources/demo"))
-    simulated = sim_dir in rec.parents and rec.name == "video.mkv"
+    sim = config.get("simulate") or {}
+    sim_dir = Path(sim.get("out_dir", "resources/demo"))
+    simulated = (rec.name == "video.mkv" and folder.parent == sim_dir
+                 and folder.name in (sim.get("recordings") or {}))
     out = {}
     for key, name in GT_FILES.items():
         if simulated or (folder / name).exists():

@@ -214,21 +214,27 @@ def align_poses(est: np.ndarray, gt: np.ndarray) -> Sim3:
 # --------------------------------------------------------------------------- clouds
 
 
-def cloud_accuracy_completeness(points: np.ndarray, reference: np.ndarray, tolerance: float) -> dict:
+def cloud_accuracy_completeness(points: np.ndarray, reference: np.ndarray, tolerance: float,
+                                cap: float = 20.0) -> dict:
     """Accuracy and completeness of a cloud ``points`` ``(N, 3)`` against ``reference`` ``(M, 3)``.
 
     Accuracy: distances from each point to its nearest reference point (mean, median) and
     the fraction within ``tolerance`` (precision). Completeness: the fraction of reference
     points with a point within ``tolerance`` (recall). F-score is their harmonic mean
-    (Knapitsch et al. 2017, Tanks and Temples). Units are the reference's.
+    (Knapitsch et al. 2017, Tanks and Temples). Units are the reference's. Distances are
+    searched up to ``cap`` × ``tolerance`` and clipped there (the mean is a truncated mean):
+    a nearest-neighbour search for points far from every reference point (water, stray
+    outliers) is what made an unbounded search take 10× longer.
     """
     from scipy.spatial import cKDTree
 
     if len(points) == 0 or len(reference) == 0:
         return {"accuracy_mean": float("nan"), "accuracy_median": float("nan"), "precision": 0.0,
                 "completeness": 0.0, "fscore": 0.0, "tolerance": float(tolerance)}
-    d_acc, _ = cKDTree(reference).query(points, k=1, workers=-1)
-    d_com, _ = cKDTree(points).query(reference, k=1, workers=-1)
+    bound = cap * tolerance
+    d_acc, _ = cKDTree(reference).query(points, k=1, workers=-1, distance_upper_bound=bound)
+    d_com, _ = cKDTree(points).query(reference, k=1, workers=-1, distance_upper_bound=tolerance * 1.0001)
+    d_acc = np.minimum(d_acc, bound)
     prec = float(np.mean(d_acc <= tolerance))
     rec = float(np.mean(d_com <= tolerance))
     f = 2 * prec * rec / (prec + rec) if prec + rec > 0 else 0.0
