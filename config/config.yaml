@@ -83,7 +83,7 @@ masks:
   memory_mb: 512
   snow_threshold: 12
   min_particle_area: 1
-  auto: {scale: 4, stride: 16, delta: 10, max_change: 2.0, max_drift: 3.0, max_moving: 0.02,
+  auto: {scale: 4, stride: 8, delta: 10, max_change: 2.0, max_drift: 3.0, max_moving: 0.02,
          max_dark: 0.01, min_snow: 0.0005}
 
 # ---------------------------------------------------------------- paired dataset
@@ -111,7 +111,6 @@ enhance:
     # bem: {kind: external, command: "python /opt/BEM/infer.py --input {input} --output {output}"}
   preview: true
   stills: 3
-
 
 # ---------------------------------------------------------------- metrics
 # Every enhance method on every evaluation sequence -> results/metrics/{method}/{sequence}/,

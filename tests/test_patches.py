@@ -59,7 +59,17 @@ def test_choose_auto_avoids_motion_and_overlap():
             qx, qy, qw, qh = q.box
             assert px + pw <= qx or qx + qw <= px or py + ph <= qy or qy + qh <= py
     snow = [c.snow for c in chosen]
-    assert snow[0] == max(c.snow for c in cands if c.usable)  # the snowiest first
+    assert snow == sorted(snow, reverse=True)  # the snowiest first
+
+
+def test_choose_auto_packs_windows_edge_to_edge():
+    """The snowiest window sits off the grid of three that fit: still three patches."""
+    rng = np.random.default_rng(3)
+    a = analysis(rng, h=8, w=24)  # a 48x16 frame: three 16x16 windows fit exactly
+    a.snow[:] = 0.02
+    a.snow[:, 5:11] = 0.2  # full-res columns 10..21: the window at x=8 is the snowiest
+    chosen, _ = choose_auto(a, (16, 16), 3, S, "snow_clips.x")
+    assert sorted(c.box[0] for c in chosen) == [0, 16, 32]
 
 
 def test_choose_auto_nothing_usable():

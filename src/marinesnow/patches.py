@@ -18,8 +18,8 @@ A pixel *moves* when its ``change`` exceeds ``max_change`` or its ``drift`` exce
 ``max_drift``; ``moving`` is the fraction of a window's pixels that move (window means of
 change and drift alone would let a small moving part hide in a large still window).
 ``static`` = moving <= max_moving and dark <= max_dark; a candidate is *usable* when static
-and ``snow >= min_snow``. Auto mode keeps the usable windows with the
-most snow, greedily, without overlap, up to ``max_patches``.
+and ``snow >= min_snow``. Auto mode keeps up to ``max_patches`` usable windows without
+overlap: as many as a few greedy orders find, and of those the snowiest.
 """
 
 from __future__ import annotations
@@ -189,13 +189,23 @@ def choose_auto(a: Analysis, size: tuple[int, int], max_patches: int, settings: 
     if w > a.width or h > a.height:
         raise UserError(where, f"masks.patch_size {w}x{h} is larger than the {a.width}x{a.height} frame")
     cands = score_boxes(a, candidate_boxes(a.width, a.height, w, h, settings.stride), settings)
-    usable = sorted((c for c in cands if c.usable), key=lambda c: (-c.snow, c.moving, c.box[1], c.box[0]))
+    usable = [c for c in cands if c.usable]
+    # Greedy selection in a few orders (most snow first; raster order from either corner,
+    # which packs windows edge to edge); the most patches win, then the most snow.
+    orders = [sorted(usable, key=lambda c: (-c.snow, c.moving, c.box[1], c.box[0])),
+              sorted(usable, key=lambda c: (c.box[1], c.box[0])),
+              sorted(usable, key=lambda c: (-c.box[1], -c.box[0]))]
     chosen: list[PatchScore] = []
-    for c in usable:
-        if len(chosen) >= max_patches:
-            break
-        if not any(_overlaps(c.box, o.box) for o in chosen):
-            chosen.append(c)
+    for order in orders:
+        pick: list[PatchScore] = []
+        for c in order:
+            if len(pick) >= max_patches:
+                break
+            if not any(_overlaps(c.box, o.box) for o in pick):
+                pick.append(c)
+        if (len(pick), sum(c.snow for c in pick)) > (len(chosen), sum(c.snow for c in chosen)):
+            chosen = pick
+    chosen.sort(key=lambda c: (-c.snow, c.box[1], c.box[0]))
     if not chosen:
         best = min(cands, key=lambda c: (c.moving, c.dark, -c.snow))
         raise UserError(where, f"no static {w}x{h} window with snow in {len(cands)} candidates (best "
