@@ -22,6 +22,7 @@ import numpy as np
 
 LEVELS = (8, 2, 1)  # coarse-to-fine: every 8th pixel, every 2nd, all
 NEAR = 0.05          # metres: nothing is closer than the camera housing's port
+ON_SURFACE_M = 0.0004  # an interpolated hit this close to the surface (in height) is kept
 
 
 def _remap(src: np.ndarray, gx: np.ndarray, gy: np.ndarray) -> np.ndarray:
@@ -234,28 +235,39 @@ def _from_coarse(rays, t0, t1, ok, tc, fc, f, h, w, fx, t_max, big, out):
     tmax = np.maximum(np.maximum(t00, t01), np.maximum(t10, t11)).ravel()
     bil = ((1 - fy) * ((1 - fxx) * t00 + fxx * t01) + fy * ((1 - fxx) * t10 + fxx * t11)).ravel()
     twist = np.abs(t00 - t01 - t10 + t11).ravel()
-    # Relief that the coarse rays can step over unseen: up to ~half their spacing, as height.
-    miss_h = np.float32(0.01) + np.float32(0.6 * fc / fx) * np.minimum(tmin, t_max)
+    # Relief that the coarse rays can step over unseen: as tall as 40 % of their spacing on
+    # the ground (rocks here are at most that steep at their scale).
+    miss_h = np.float32(0.01) + np.float32(0.4 * fc / fx) * np.minimum(tmin, t_max)
     margin = np.minimum(miss_h / np.maximum(-rays.dz, 0.05), 0.8).astype(np.float32)
     slack = margin + twist + np.float32(0.004) * bil
     all_hit = tmax < big
     cand = ok & (tmin < big)
     if f == 1:
-        # Last level: where the coarse neighbours agree, try a tight bracket round the
-        # interpolated hit first (relief narrower than the coarse spacing, two pixels, may be
-        # stepped over here; everything wider was seen by the coarse rays). Whole-array
-        # arithmetic: cheaper than gathering the (many) rays that qualify.
-        e = twist + np.float32(0.003) * bil + np.float32(0.002)
-        ta2 = np.maximum(t0, bil - e)
-        tb2 = np.minimum(t1, bil + e)
-        tm = np.float32(0.5) * (ta2 + tb2)
-        fa, fm, fb = rays.f(np.stack([ta2, tm, tb2]))
-        first = fm <= 0  # the first half holds a crossing: take it (the first root)
-        good = cand & all_hit & (twist < 0.02 * bil) & (fa > 0) & (first | (fb <= 0))
-        lo, flo = np.where(first, ta2, tm), np.where(first, fa, fm)
-        hi, fhi = np.where(first, tm, tb2), np.where(first, fm, fb)
-        out[good] = _illinois(rays, lo, hi, flo, fhi, 2)[good]
-        cand &= ~good
+        # Last level, where the coarse neighbours agree (relief narrower than their spacing,
+        # two pixels, may be stepped over here; everything wider was seen by them):
+        # 1. the interpolated hit itself, where it lies on the surface within ON_SURFACE_M;
+        smooth = cand & all_hit & (twist < 0.02 * bil)
+        fi = rays.f(bil)
+        done = smooth & (np.abs(fi) < ON_SURFACE_M)
+        out[done] = bil[done]
+        cand &= ~done
+        # 2. else a tight bracket round it: halved once (keeping the first crossing), then
+        #    regula falsi.
+        idx = np.flatnonzero(smooth & ~done)
+        if idx.size:
+            sub = rays.subset(idx)
+            bi, tw = bil[idx], twist[idx]
+            e = tw + np.float32(0.003) * bi + np.float32(0.002)
+            ta2 = np.maximum(t0[idx], bi - e)
+            tb2 = np.minimum(t1[idx], bi + e)
+            tm = np.float32(0.5) * (ta2 + tb2)
+            fa, fm, fb = sub.f(np.stack([ta2, tm, tb2]))
+            first = fm <= 0  # the first half holds a crossing: take it (the first root)
+            good = (fa > 0) & (first | (fb <= 0))
+            lo, flo = np.where(first, ta2, tm), np.where(first, fa, fm)
+            hi, fhi = np.where(first, tm, tb2), np.where(first, fm, fb)
+            out[idx[good]] = _illinois(sub, lo, hi, flo, fhi, 2)[good]
+            cand[idx[good]] = False
     ta = np.maximum(t0, np.where(all_hit, bil - slack, tmin - margin))
     tb = np.minimum(t1, np.where(all_hit, bil + slack, t1))
     unresolved = [np.flatnonzero(ok & (tmin < big) & cand & ~(ta < tb))]

@@ -16,12 +16,12 @@ import numpy as np
 from . import raycast
 from .camera import Intrinsics, Path
 from .noise import NoiseBank
-from .scene import ANODE, CONCRETE, GROWTH, JOINT, SAND, STEEL, Scene, _smoothstep
+from .scene import GROWTH, STEEL, Scene, _smoothstep
 from .snow import Particles, footprint_radius, splat, to_camera
 from .water import Water, tone
 
 DETAIL_OCTAVES = ((0.05, 1.0), (0.018, 0.8), (0.007, 0.6), (0.003, 0.45))  # (feature m, weight)
-SPECKS_M = (0.014, 0.005)  # shell hash and pebbles: bright and dark specks at two sizes
+SPECKS_M = (0.018, 0.007)  # octaves whose extremes are shell hash (bright) and pebbles (dark)
 
 
 @dataclass
@@ -141,25 +141,31 @@ class Recording:
         cos_i = -(nx * d[0] + ny * d[1] + nz * d[2]) * self.inv_ray_norm
         cos_i = np.clip(cos_i, 0.2, 1.0)
         inv_foot = np.float32(self.intr.fx) * cos_i / np.maximum(rng_m, np.float32(1e-3))  # px per metre
-        D = np.zeros_like(depth)
-        norm = 0.0
+        # Octaves fade in from 1.5 to 3.5 pixels per feature; shell hash and pebbles are the
+        # bright and dark extremes of the two finer octaves. All of it scales the albedo
+        # through two planes: albedo * gain + white.
         foot_max = float(inv_foot.max()) if inv_foot.size else 0.0
+        D = np.zeros_like(depth)
+        gain = None
+        white = None
+        norm = np.float32(1 / np.sqrt(sum(w * w for _, w in DETAIL_OCTAVES)))
         for oc, (size, wgt) in enumerate(DETAIL_OCTAVES):
-            norm += wgt * wgt
             if foot_max * size / 2.0 - 0.75 <= 0:
                 continue  # finer than any pixel here can show
-            fade = np.clip(inv_foot * np.float32(size / 2.0) - np.float32(0.75), 0, 1)  # 1.5..3.5 px
-            D += (np.float32(wgt) * fade) * self.detail.sample(tex_u, tex_v, size, 40 + oc)
-        D *= np.float32(1 / np.sqrt(norm))
-        albedo = albedo * np.exp(amp * D)[..., None]
-        for oc, size in enumerate(SPECKS_M):
-            if foot_max * size / 1.5 - 1.0 <= 0:
-                continue
-            ns = self.detail.sample(tex_u, tex_v, size, 50 + oc)
-            w = np.clip(inv_foot * np.float32(size / 1.5) - np.float32(1.0), 0, 1) * speck
-            bright = np.clip(ns * np.float32(1.25) - np.float32(1.9), 0, 1) * w
-            dark = np.clip(ns * np.float32(-1.25) - np.float32(2.1), 0, 1) * w
-            albedo = albedo * (1 - np.float32(0.6) * dark)[..., None] + (np.float32(0.85) - albedo) * bright[..., None]
+            fade = np.clip(inv_foot * np.float32(size / 2.0) - np.float32(0.75), 0, 1)
+            ns = self.detail.sample(tex_u, tex_v, size, 40 + oc)
+            D += (np.float32(wgt) * norm * fade) * ns
+            if size in SPECKS_M:
+                w = fade * speck
+                bright = np.clip(ns * np.float32(1.25) - np.float32(2.0), 0, 1) * w
+                dark = np.clip(ns * np.float32(-1.25) - np.float32(2.2), 0, 1) * w
+                g = np.float32(1) - np.float32(0.6) * dark - bright
+                gain = g if gain is None else gain * g
+                white = bright if white is None else white + bright
+        gain = np.exp(amp * D) if gain is None else gain * np.exp(amp * D)
+        albedo = albedo * gain[..., None]
+        if white is not None:
+            albedo += (np.float32(0.85) * white)[..., None]
 
         # Lighting in the camera frame (the lamps ride on the vehicle).
         Pc = (depth * ru, depth * rv, depth)
@@ -189,11 +195,17 @@ class Recording:
             self._cyl_tab = (a, u, e1, e2, r, pipe)
         return self._cyl_tab
 
+    def _pipe_tex(self):
+        if getattr(self, "_pipe_cache", None) is None:
+            x0 = self.tile.x0
+            x1 = x0 + self.tile.height.shape[1] * self.tile.res
+            self._pipe_cache = self.scene.pipe_texture(x0 - 1.0, x1 + 1.0)
+        return self._pipe_cache
+
     def _cylinders(self, P, cyl, which, axial, surf, geom, speck, tex_u, tex_v):
         """Normals and per-pixel materials of the pixels that see a cylinder (in place; all
         cylinders of a kind textured in one pass)."""
         n = self.scene.noise
-        pp = self.spec["scene"]["pipeline"]
         a, u, e1, e2, r, pipe = self._cylinder_table()
         idx = np.flatnonzero(cyl)
         w = which.ravel()[idx].astype(np.int64)
@@ -209,22 +221,14 @@ class Recording:
         is_pipe = pipe[w]
         k = np.flatnonzero(is_pipe)
         if k.size:
-            # Concrete weight coat with growth patches, a dusting of sediment on top, field
-            # joints and bracelet anodes at fixed spacing along the line.
+            # The pipeline's coating, baked once per recording in (along, arc) coordinates.
+            tex, tx0, tarc0, tres = self._pipe_tex()
             along = p[k, 0].astype(np.float32)
-            uu, vv = along, arc[k]
-            c = CONCRETE * (1 + 0.15 * n.fbm(uu, vv, 0.5, 3, first_octave=24))[:, None]
-            growth = _smoothstep(0.2, 0.7, n.fbm(uu, vv, 0.35, 3, first_octave=20))[:, None]
-            gcol = np.where((n.sample(uu, vv, 1.2, 23) > 0)[:, None], GROWTH[0], GROWTH[1])
-            c = c * (1 - growth) + gcol * growth
-            dust = (np.clip(nn[k, 2], 0, 1) ** 6 * 0.6 * _smoothstep(-0.3, 0.5, n.sample(uu, vv, 0.3, 21)))[:, None]
-            c = c * (1 - dust) + SAND * dust
-            sp_ = pp["joint_spacing_m"]
-            joint = np.mod(along - sp_ * 0.3, sp_) < 0.45
-            anode = np.abs(np.mod(along, 4 * sp_) - 2 * sp_) < 0.25
-            c = np.where(joint[:, None], JOINT, c)
-            col[k] = np.where(anode[:, None], ANODE, c)
-            tu[k], tv[k], am[k] = uu, vv, 0.35
+            gx = (along - np.float32(tx0)) * np.float32(1 / tres)
+            gy = (arc[k] - np.float32(tarc0)) * np.float32(1 / tres)
+            t = raycast._remap(tex, gx, gy)
+            col[k] = t[:, :3]
+            tu[k], tv[k], am[k] = along, arc[k], t[:, 3]
         k = np.flatnonzero(~is_pipe)
         if k.size:
             # Marine growth on steel: white anemones, orange soft coral, brown mussel patches.

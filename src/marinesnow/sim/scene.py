@@ -139,6 +139,37 @@ class Scene:
         x = np.asarray(x, np.float32)
         return self.base_height(x, self.pipe_y(x).astype(np.float32)) + pp["radius_m"] - pp["burial_m"]
 
+    def pipe_texture(self, x0: float, x1: float, res: float = 0.01):
+        """The pipeline's coating baked on a grid in (along = world x, arc round the pipe):
+        ``(texture (n_arc, n_x, 4) float32 (albedo RGB, detail amplitude), x0, arc0, res)``.
+
+        Concrete weight coat with growth patches, a dusting of sediment on its top, field
+        joints and bracelet anodes at fixed spacing. Arc 0 is the pipe's side facing -y,
+        -pi R its top (see the renderer's cylinder frame).
+        """
+        pp = self.p["pipeline"]
+        r = pp["radius_m"]
+        n = self.noise
+        x0 = np.floor(x0 / res) * res
+        xs = (x0 + np.arange(int(np.ceil((x1 - x0) / res)) + 1) * res).astype(np.float32)
+        arc0 = -np.pi * r
+        arcs = (arc0 + np.arange(int(np.ceil(2 * np.pi * r / res)) + 2) * res).astype(np.float32)
+        U, V = np.meshgrid(xs, arcs)
+        col = CONCRETE * (1 + 0.15 * n.fbm(U, V, 0.5, 3, first_octave=24))[..., None]
+        growth = _smoothstep(0.2, 0.7, n.fbm(U, V, 0.35, 3, first_octave=20))[..., None]
+        gcol = np.where((n.sample(U, V, 1.2, 23) > 0)[..., None], GROWTH[0], GROWTH[1])
+        col = col * (1 - growth) + gcol * growth
+        up = np.clip(-np.sin(V / r), 0, 1)  # the normal's upward part: sediment settles on top
+        dust = (up ** 6 * 0.6 * _smoothstep(-0.3, 0.5, n.sample(U, V, 0.3, 21)))[..., None]
+        col = col * (1 - dust) + SAND * dust
+        sp = pp["joint_spacing_m"]
+        joint = np.mod(U - sp * 0.3, sp) < 0.45
+        anode = np.abs(np.mod(U, 4 * sp) - 2 * sp) < 0.25
+        col = np.where(joint[..., None], JOINT, col)
+        col = np.where(anode[..., None], ANODE, col)
+        tex = np.concatenate([col, np.full(U.shape + (1,), 0.35, np.float32)], -1).astype(np.float32)
+        return np.ascontiguousarray(tex), float(x0), float(arc0), float(res)
+
     def cylinders(self, x0: float, x1: float, y0: float, y1: float) -> list[Cylinder]:
         """The analytic members over a region: pipeline segments and jacket legs and braces."""
         out = []
