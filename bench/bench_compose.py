@@ -19,6 +19,7 @@ import time
 from fractions import Fraction
 from pathlib import Path
 
+import cv2
 import numpy as np
 import torch
 
@@ -29,11 +30,13 @@ from marinesnow.video import read_frames, write_video
 
 
 def rate(fn, items: int, repeats: int = 3) -> float:
+    """Items per CPU second of this (single-threaded) process: one core's throughput, which
+    other jobs on a shared machine do not dilute the way they dilute wall time."""
     rs = []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         fn(items)
-        rs.append(items / (time.perf_counter() - t0))
+        rs.append(items / (time.process_time() - t0))
     return statistics.median(rs)
 
 
@@ -43,6 +46,7 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=60, help="frames per clean clip and mask in the stores")
     a = ap.parse_args()
     torch.set_num_threads(1)  # one core
+    cv2.setNumThreads(1)
 
     rng = np.random.default_rng(0)
     n = a.frames
@@ -61,7 +65,7 @@ def main() -> None:
     ds = PairDataset(pairs, seqs, stores, mstores, split="train", frames=5, crop=512, hflip=True, vflip=True)
     order = np.random.default_rng(1).permutation(len(ds))
     print(f"stores: clean {n}x1920x1080x3 uint8, masks {n}x550x600x3 int16 (memory-mapped, page cache warm); "
-          f"{len(ds)} items; torch threads = 1")
+          f"{len(ds)} items; one thread; rates per CPU second of this process")
 
     def items(k):
         for i in order[:k]:

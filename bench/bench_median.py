@@ -9,7 +9,8 @@ reads a patch out of a clip): its rows are contiguous, so they are selected as v
 
     .venv/bin/python bench/bench_median.py [--frames 301] [--repeats 5]
 
-Timings are medians of several runs; these machines are shared, so read the ratios.
+Timings are medians of several runs, in CPU seconds of this process (all three peers are
+single-threaded); these machines are shared, so read the ratios.
 """
 
 from __future__ import annotations
@@ -24,11 +25,13 @@ from marinesnow.median import median_bounds, median_frame
 
 
 def timed(fn, repeats: int) -> float:
+    """Median CPU seconds of this (single-threaded) process: on a shared machine other jobs
+    stretch wall time but not the CPU time a computation needs."""
     ts = []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         fn()
-        ts.append(time.perf_counter() - t0)
+        ts.append(time.process_time() - t0)
     return statistics.median(ts)
 
 
@@ -55,7 +58,7 @@ def main() -> None:
     big[:, 40:40 + h, 65:65 + w] = stack
     view = big[:, 40:40 + h, 65:65 + w]
     print(f"stack: {n} frames of {w}x{h}x3 uint8 = {stack.nbytes / 1e6:.0f} MB; "
-          f"{a.repeats} runs each (median)")
+          f"{a.repeats} runs each (median CPU seconds)")
 
     ref = np.median(stack, axis=0)
     assert np.array_equal(median_frame(stack), ref), "ours differs from numpy.median"
