@@ -55,13 +55,13 @@ DEFAULTS: dict = {
     },
     "water": {
         "attenuation_per_m": [0.6, 0.26, 0.3],   # beam attenuation c (R, G, B), 1/m
-        "backscatter_per_m": [0.025, 0.045, 0.045],  # volume scattering coefficient b, 1/m
+        "backscatter_per_m": [0.015, 0.03, 0.03],   # volume scattering coefficient b, 1/m
         "phase_g": 0.8,                            # Henyey-Greenstein asymmetry of the water's scattering
         "ambient": [0.0, 0.0015, 0.002],           # residual daylight (radiance of open water)
     },
     "lamps": {
         "separation_m": 0.5, "above_m": 0.12, "forward_m": 0.1, "toe_out_deg": 8.0, "tilt_down_deg": 4.0,
-        "power": 1.0, "spot_deg": 15.0, "beam_deg": 50.0, "spot_fraction": 0.5,
+        "power": 1.0, "spot_deg": 14.0, "beam_deg": 48.0, "spot_fraction": 0.6,
         "colour": [1.0, 0.96, 0.88],
     },
     "sensor": {
@@ -69,7 +69,7 @@ DEFAULTS: dict = {
         "exposure": 1.0,                 # relative to the automatic exposure (grey at 2 m -> mid-grey)
         "white": 3.0,                    # filmic shoulder: scene value that maps to white
         "white_balance": [1.3, 1.0, 1.0],
-        "vignetting": 0.45,
+        "vignetting": 0.55,
         "noise_shot": 0.0004,            # display-domain noise variance per unit signal
         "noise_read": 0.004,             # display-domain noise floor (std)
         "flicker": 0.008,                # relative std of the lamps' exposure flicker
@@ -91,7 +91,7 @@ DEFAULTS: dict = {
         "box_m": [4.0, 7.0, 10.0],       # ... and the side of each class's cube around the camera
         "near_m": 0.08,                  # nothing closer (the port)
         "visible_threshold": 0.012,      # display contrast (0-1) from which a particle counts as visible
-        "rim": 0.25,                     # bokeh rim brightening of defocused discs
+        "rim": 0.15,                     # bokeh rim brightening of defocused discs
     },
 }
 

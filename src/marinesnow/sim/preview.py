@@ -32,8 +32,9 @@ def contact_sheet(recordings: dict, out: str | Path, width: int = 560, at: float
         for img, label in ((clean, "clean"), (snowy, "snowy")):
             small = cv2.resize(img, (width, h), interpolation=cv2.INTER_AREA)
             text = f"{name} ({full['preset']} {full['width']}x{full['height']}, {full['path']}) {label}"
-            cv2.putText(small, text, (8, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 3, cv2.LINE_AA)
-            cv2.putText(small, text, (8, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (255, 255, 255), 1, cv2.LINE_AA)
+            (tw, th), _ = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, 0.45, 1)
+            cv2.rectangle(small, (4, 4), (12 + tw, 10 + th + 4), (0, 0, 0), -1)
+            cv2.putText(small, text, (8, 8 + th), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (255, 255, 255), 1, cv2.LINE_AA)
             pair.append(small)
         rows.append(np.concatenate([pair[0], np.full((h, 4, 3), 255, np.uint8), pair[1]], 1))
     sheet = np.concatenate([np.concatenate([r, np.full((4, r.shape[1], 3), 255, np.uint8)], 0) for r in rows], 0)

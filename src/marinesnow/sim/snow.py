@@ -160,7 +160,7 @@ def splat(a: np.ndarray, b: np.ndarray, radius: np.ndarray, area: np.ndarray, ra
     radius = np.sqrt(radius.astype(np.float32) ** 2 + np.float32(0.25))
     seg = b - a
     length = np.hypot(seg[:, 0], seg[:, 1])
-    soft = np.float32(0.6) + np.float32(0.3) * radius  # defocused discs have soft edges
+    soft = np.float32(0.6) + np.float32(0.45) * radius  # defocused discs have soft edges
     # The kernel is zero beyond radius + soft/2 from the motion segment; one pixel of margin
     # for the stamp's integer centre.
     extent = radius + 0.5 * soft + 0.5 * length + 1.0
