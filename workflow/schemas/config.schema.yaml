@@ -156,7 +156,7 @@ properties:
               additionalProperties: false
               properties:
                 attenuation_per_m: {type: array, items: {type: number}, minItems: 3, maxItems: 3, description: "beam attenuation (R, G, B) per metre, red largest (default [0.6, 0.26, 0.3])"}
-                backscatter_per_m: {type: array, items: {type: number}, minItems: 3, maxItems: 3, description: "scattering coefficient (R, G, B) per metre: the veil (default [0.025, 0.045, 0.045])"}
+                backscatter_per_m: {type: array, items: {type: number}, minItems: 3, maxItems: 3, description: "scattering coefficient (R, G, B) per metre: the veil (default [0.015, 0.03, 0.03])"}
                 phase_g: {type: number, minimum: 0, exclusiveMaximum: 1, description: "Henyey-Greenstein asymmetry (default 0.8)"}
                 ambient: {type: array, items: {type: number}, minItems: 3, maxItems: 3, description: "radiance of open water from residual daylight"}
             lamps:
@@ -182,7 +182,7 @@ properties:
                 exposure: {type: number, exclusiveMinimum: 0, description: "relative to the automatic exposure (default 1)"}
                 white: {type: number, exclusiveMinimum: 0, description: "tone curve: the scene value shown as white (default 3)"}
                 white_balance: {type: array, items: {type: number}, minItems: 3, maxItems: 3}
-                vignetting: {type: number, minimum: 0, maximum: 1, description: "relative light loss in the corners (default 0.45)"}
+                vignetting: {type: number, minimum: 0, maximum: 1, description: "relative light loss in the corners (default 0.55)"}
                 noise_shot: {type: number, minimum: 0, description: "noise variance per unit signal, display scale"}
                 noise_read: {type: number, minimum: 0, description: "noise floor (std), display scale"}
                 flicker: {type: number, minimum: 0, description: "relative std of the lamps' exposure flicker (default 0.008)"}
