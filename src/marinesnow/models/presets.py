@@ -1,0 +1,94 @@
+"""Model configurations as data: a preset is a dict of :class:`ModelConfig` fields."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields
+
+from ..errors import UserError
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Everything that fixes a BVI-Mamba's architecture (and so the shapes of its weights).
+
+    ``frames``: input frames (odd; the centre one is restored). Front end: ``num_feat``
+    channels, ``deformable_groups`` DCN groups, ``extract_blocks`` / ``reconstruct_blocks``
+    residual blocks. U-Net: ``embed_dim`` channels after the ``patch_size`` patch embedding,
+    one entry of ``depths`` (blocks) and ``heads`` (attention heads) per encoder stage (the
+    decoder mirrors all but the deepest); SS2D with ``d_state`` and ``ssm_expand``; feed-
+    forwards widened by ``ffn_expansion`` (gated, in the attention block) and ``ffn_mult``.
+    ``residual``: the U-Net's output is added to its input (the front end's output, itself the
+    centre frame plus a correction), so the full-resolution path reaches the output.
+    """
+
+    frames: int = 5
+    in_ch: int = 3
+    num_feat: int = 16
+    deformable_groups: int = 8
+    extract_blocks: int = 5
+    reconstruct_blocks: int = 10
+    embed_dim: int = 16
+    patch_size: int = 4
+    depths: tuple = (8, 8, 8, 8)
+    heads: tuple = (8, 8, 8, 8)
+    d_state: int = 16
+    ssm_expand: int = 2
+    ffn_expansion: float = 2.66
+    ffn_mult: int = 4
+    patch_norm: bool = True
+    residual: bool = True
+
+    def __post_init__(self):
+        object.__setattr__(self, "depths", tuple(int(d) for d in self.depths))
+        object.__setattr__(self, "heads", tuple(int(h) for h in self.heads))
+        problems = []
+        if self.frames < 1 or self.frames % 2 == 0:
+            problems.append(f"frames must be odd and >= 1, got {self.frames}")
+        if len(self.depths) < 1 or len(self.depths) != len(self.heads):
+            problems.append(f"depths {self.depths} and heads {self.heads} need one entry per stage")
+        for i, h in enumerate(self.heads):
+            if h < 1 or (self.embed_dim * 2 ** i) % h:
+                problems.append(f"heads[{i}] = {h} must divide stage {i}'s {self.embed_dim * 2 ** i} channels")
+        if self.num_feat % self.deformable_groups:
+            problems.append(f"deformable_groups {self.deformable_groups} must divide num_feat {self.num_feat}")
+        if problems:
+            raise ValueError("; ".join(problems))
+
+    @property
+    def multiple(self) -> int:
+        """Inputs are padded (inside the model) to a multiple of this."""
+        m = self.patch_size * 2 ** (len(self.depths) - 1)
+        return m if m % 4 == 0 else m * 4
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["depths"], d["heads"] = list(self.depths), list(self.heads)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "ModelConfig":
+        known = {f.name for f in fields(cls)}
+        unknown = set(d) - known
+        if unknown:
+            raise ValueError(f"unknown model config keys {sorted(unknown)}")
+        return cls(**d)
+
+
+#: The paper's configuration (BVI-Mamba's public config) and a small one for the CPU demo.
+PRESETS: dict[str, dict] = {
+    "paper": dict(frames=5, num_feat=16, deformable_groups=8, extract_blocks=5, reconstruct_blocks=10,
+                  embed_dim=16, patch_size=4, depths=[8, 8, 8, 8], heads=[8, 8, 8, 8], d_state=16, ssm_expand=2),
+    "tiny": dict(frames=5, num_feat=16, deformable_groups=4, extract_blocks=1, reconstruct_blocks=2,
+                 embed_dim=16, patch_size=4, depths=[1, 1, 1, 1], heads=[2, 2, 2, 2], d_state=16, ssm_expand=2,
+                 ffn_mult=2),
+}
+
+
+def model_config(preset: str = "paper", overrides: dict | None = None, where: str = "train.preset") -> ModelConfig:
+    """The :class:`ModelConfig` of ``preset`` with ``overrides`` applied (a :class:`UserError` if bad)."""
+    if preset not in PRESETS:
+        raise UserError(where, f"unknown model preset {preset!r}; choose one of {sorted(PRESETS)}")
+    try:
+        return ModelConfig.from_dict({**PRESETS[preset], **(overrides or {})})
+    except (TypeError, ValueError) as err:
+        raise UserError(where, f"bad model config: {err}") from None

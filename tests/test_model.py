@@ -1,0 +1,121 @@
+"""BVI-Mamba: shapes at any size, the residual wiring, interchangeable scans, the paper preset."""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+import torch
+
+from marinesnow.errors import UserError
+from marinesnow.models.blocks import DualUpsample, PatchMerging
+from marinesnow.models.bvimamba import BVIMamba, build_model, count_parameters
+from marinesnow.models.presets import PRESETS, ModelConfig, model_config
+from marinesnow.models.ss2d import cross_merge, cross_scan
+
+MICRO = dict(depths=[1, 1], heads=[1, 1], embed_dim=8, num_feat=8, deformable_groups=2, extract_blocks=0,
+             reconstruct_blocks=1)
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    # one intra-op thread: on a shared 2-core machine, two OpenMP threads wait on each other
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
+def micro(**kw) -> BVIMamba:
+    torch.manual_seed(0)
+    return build_model(model_config("tiny", {**MICRO, **kw}))
+
+
+def test_tiny_takes_odd_sizes_and_returns_the_centre_frame_shape():
+    torch.manual_seed(0)
+    model = build_model("tiny").eval()
+    x = torch.rand(1, 5, 3, 100, 132) * 2 - 1
+    with torch.no_grad():
+        y = model(x)
+    assert y.shape == (1, 3, 100, 132) and torch.isfinite(y).all()
+
+
+@pytest.mark.parametrize("hw", [(8, 8), (13, 29), (33, 17)])
+def test_one_model_runs_at_many_sizes(hw):
+    model = micro().eval()
+    x = torch.rand(2, 5, 3, *hw) * 2 - 1
+    with torch.no_grad():
+        assert model(x).shape == (2, 3, *hw)
+
+
+def test_zero_correction_branches_return_the_centre_frame_exactly():
+    # residual wiring, and padding to the multiple then cropping back, are exact
+    model = micro()
+    x = torch.rand(1, 5, 3, 21, 30) * 2 - 1
+    with torch.no_grad():
+        model.frontend.conv_last.weight.zero_()
+        model.frontend.conv_last.bias.zero_()
+        assert torch.equal(model(x), x[:, 2])  # the U-Net's last conv starts at zero
+        model.unet.conv_out.weight.normal_()
+        assert not torch.equal(model(x), x[:, 2])
+
+
+def test_scan_back_ends_are_interchangeable_in_the_model():
+    model = micro()
+    x = torch.rand(1, 5, 3, 16, 24) * 2 - 1
+    outs = []
+    for backend in ("reference", "chunked"):
+        model.set_scan_backend(backend)
+        model.zero_grad()
+        y = model(x)
+        y.square().mean().backward()
+        outs.append((y.detach(), [p.grad.clone() for p in model.parameters() if p.grad is not None]))
+    (y1, g1), (y2, g2) = outs
+    assert torch.allclose(y1, y2, atol=1e-5, rtol=1e-5)
+    assert len(g1) == len(g2) and all(torch.allclose(a, b, atol=1e-5, rtol=1e-4) for a, b in zip(g1, g2))
+
+
+def test_paper_preset_forward_backward_at_128(capsys):
+    torch.manual_seed(0)
+    model = build_model("paper")
+    n = count_parameters(model)
+    x = torch.rand(1, 5, 3, 128, 128) * 2 - 1
+    t = time.perf_counter()
+    y = model(x)
+    y.abs().mean().backward()
+    dt = time.perf_counter() - t
+    assert y.shape == (1, 3, 128, 128)
+    grads = [p.grad for p in model.parameters()]
+    assert all(g is not None and torch.isfinite(g).all() for g in grads)
+    with capsys.disabled():
+        print(f"\n  paper preset: {n:,} parameters; one forward+backward at 1×5×3×128×128 on the CPU: {dt:.1f} s")
+    assert 7_000_000 < n < 9_000_000
+
+
+def test_cross_scan_and_merge_are_inverse():
+    x = torch.randn(2, 3, 5, 7)
+    xs = cross_scan(x)
+    assert xs.shape == (2, 4, 3, 35)
+    assert torch.equal(xs[:, 1, :, :5], x[:, :, :, 0])  # column-major starts down the first column
+    assert torch.allclose(cross_merge(xs, 5, 7), 4 * x.flatten(2))
+
+
+def test_block_shapes():
+    assert PatchMerging(8)(torch.randn(1, 8, 6, 10)).shape == (1, 16, 3, 5)
+    assert DualUpsample(16, 8, 2)(torch.randn(1, 16, 3, 5)).shape == (1, 8, 6, 10)
+    assert DualUpsample(8, 8, 4)(torch.randn(1, 8, 3, 5)).shape == (1, 8, 12, 20)
+
+
+def test_presets_are_data_and_bad_ones_fail_clearly():
+    for name in PRESETS:
+        cfg = model_config(name)
+        assert ModelConfig.from_dict(cfg.to_dict()) == cfg
+    assert model_config("paper").multiple == 32
+    with pytest.raises(UserError, match="unknown model preset"):
+        model_config("huge")
+    with pytest.raises(UserError, match="heads"):
+        model_config("tiny", {"heads": [3, 3, 3, 3]})
+    with pytest.raises(ValueError, match="frames"):
+        ModelConfig(frames=4)
+    with pytest.raises(ValueError, match="takes 5 frames"):
+        micro()(torch.zeros(1, 3, 3, 8, 8))
