@@ -97,6 +97,19 @@ dataset:
   augment: {crop: 128, hflip: true, vflip: false}
   test_crop: null
 
+# ---------------------------------------------------------------- training (BVI-Mamba)
+# The demo trains the small 'tiny' preset on the CPU in a few minutes; the paper's recipe is the
+# schema's default (preset paper, lr 1e-4, batch 1, 20 epochs; patches from dataset.augment.crop).
+train:
+  preset: tiny
+  steps: 300
+  epochs: null
+  batch_size: 2
+  lr: 0.001
+  val_every: 100
+  checkpoint_every: 100
+  threads: 2
+
 clips:
   preview: true    # an H.264 .mp4 beside every lossless FFV1 clip
 

@@ -104,7 +104,7 @@ def _stage_clis() -> list:
     import importlib
 
     mods = []
-    for name in ("marinesnow.sim.cli", "marinesnow.dataset_cli", "marinesnow.metrics.cli"):
+    for name in ("marinesnow.sim.cli", "marinesnow.dataset_cli", "marinesnow.train", "marinesnow.metrics.cli"):
         try:
             mods.append(importlib.import_module(name))
         except ModuleNotFoundError as err:

@@ -406,7 +406,116 @@ properties:
         maximum: 8
         default: 3
         description: rows of (mask | clean | composed) examples in the report
-  train: {type: object}
+  train:
+    type: object
+    description: >
+      Training BVI-Mamba (workflow/rules/train.smk). The defaults are the paper's recipe
+      (L1 loss, Adam, lr 1e-4, batch 1, 20 epochs, the 'paper' preset); the crop and flips of
+      the training patches come from dataset.augment.
+    default: {}
+    additionalProperties: false
+    properties:
+      preset:
+        enum: [paper, tiny]
+        default: paper
+        description: model configuration (marinesnow.models.presets.PRESETS)
+      model:
+        type: object
+        default: {}
+        description: "overrides of the preset's fields, e.g. {depths: [2, 2, 2, 2]}"
+      steps:
+        type: [integer, "null"]
+        minimum: 1
+        default: null
+        description: optimizer steps; give this or epochs
+      epochs:
+        type: [integer, "null"]
+        minimum: 1
+        default: 20
+        description: passes over the training pairs; used when steps is null
+      batch_size:
+        type: integer
+        minimum: 1
+        default: 1
+        description: pairs per step per GPU
+      lr:
+        type: number
+        exclusiveMinimum: 0
+        default: 0.0001
+        description: Adam learning rate (constant)
+      betas:
+        type: array
+        items: {type: number, minimum: 0, exclusiveMaximum: 1}
+        minItems: 2
+        maxItems: 2
+        default: [0.9, 0.999]
+      val_every:
+        type: integer
+        minimum: 0
+        default: 1000
+        description: steps between validations on the test split (0 = only at the end)
+      val_items:
+        type: [integer, "null"]
+        minimum: 1
+        default: null
+        description: test pairs per validation (null = all)
+      val_patch:
+        type: [integer, "null"]
+        minimum: 16
+        default: null
+        description: centre crop of the test pairs (null = dataset.test_crop)
+      checkpoint_every:
+        type: integer
+        minimum: 0
+        default: 1000
+        description: steps between checkpoints (0 = only at the end)
+      keep_checkpoints:
+        type: integer
+        minimum: 0
+        default: 2
+        description: newest checkpoints kept (0 = all)
+      workers:
+        type: integer
+        minimum: 0
+        default: 0
+        description: DataLoader worker processes
+      seed:
+        type: [integer, "null"]
+        default: null
+        description: training seed (null = the top-level seed)
+      device:
+        type: string
+        pattern: '^(auto|cpu|cuda(:\d+)?)$'
+        default: auto
+        description: auto picks CUDA when present
+      amp:
+        type: boolean
+        default: true
+        description: mixed precision (bf16, else fp16 with loss scaling) on CUDA; ignored on the CPU
+      gpus:
+        type: integer
+        minimum: 1
+        default: 1
+        description: GPUs; more than 1 runs one process per GPU under torchrun (DDP)
+      threads:
+        type: integer
+        minimum: 1
+        default: 2
+        description: CPU threads of the rule (torch intra-op threads)
+      scan_backend:
+        enum: [auto, chunked, reference, mamba_ssm]
+        default: auto
+        description: selective-scan kernel (auto = mamba_ssm on CUDA when installed, else chunked)
+      mem_mb:
+        type: integer
+        minimum: 100
+        default: 8000
+        description: memory hint for cluster executors
+      runtime:
+        type: integer
+        minimum: 1
+        default: 1440
+        description: wall-time hint in minutes for cluster executors
   enhance:
     type: object
     default: {}

@@ -1,0 +1,38 @@
+# Stage: train BVI-Mamba on the pseudo-ground-truth pairs, composed on the fly from the
+# manifest (needs dataset.smk, included before this file).
+#   results/train/{model.pt, log.csv, summary.json}; checkpoints in results/train/checkpoints/.
+# The checkpoints are not declared outputs on purpose: Snakemake deletes a job's outputs
+# before rerunning it, and they are what an interrupted training resumes from (the rule
+# resumes only a checkpoint written with the same train config and dataset).
+
+TRAIN = config["train"]
+TRAIN_GPU = 0 if TRAIN["device"] == "cpu" else TRAIN["gpus"]
+
+
+rule train:
+    input:
+        **DATASET_FILES,
+    output:
+        model="results/train/model.pt",
+        log_csv="results/train/log.csv",
+        summary="results/train/summary.json",
+    params:
+        train=TRAIN,
+        augment=config["dataset"]["augment"],
+        val_patch=TRAIN["val_patch"] or config["dataset"]["test_crop"],
+        seed=config["seed"] if TRAIN["seed"] is None else TRAIN["seed"],
+        out_dir="results/train",
+    log:
+        "results/logs/train/train.log",
+    threads: TRAIN["threads"]
+    resources:
+        mem_mb=TRAIN["mem_mb"],
+        runtime=TRAIN["runtime"],
+        gpu=TRAIN_GPU,
+        gpus=TRAIN_GPU,
+        nvidia_gpu=TRAIN_GPU,
+    script:
+        "../../scripts/train.py"
+
+
+REPORT_SECTIONS["train"] = ["results/train/log.csv", "results/train/summary.json"]
