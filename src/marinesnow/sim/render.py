@@ -21,6 +21,7 @@ from .snow import Particles, footprint_radius, splat, to_camera
 from .water import Water, tone
 
 DETAIL_OCTAVES = ((0.05, 1.0), (0.018, 0.8), (0.007, 0.6), (0.003, 0.45))  # (feature m, weight)
+STRIP_PIXELS = 40000  # pixels per strip of rows in the shading
 SPECKS_M = (0.018, 0.007)  # octaves whose extremes are shell hash (bright) and pebbles (dark)
 
 
@@ -111,6 +112,7 @@ class Recording:
         if self._bg_cache is not None and self._bg_cache[0] == key:
             return self._bg_cache[1]
         Rf = R.astype(np.float32)
+        H, W = self.intr.height, self.intr.width
         ru, rv = self.ru, self.rv
         # World directions of the camera rays (unit camera-z), as planes.
         d = tuple(Rf[i, 0] * ru + Rf[i, 1] * rv + Rf[i, 2] for i in range(3))
@@ -120,6 +122,23 @@ class Recording:
         t = np.where(cyl, t_cy, t_hf)
         hit = np.isfinite(t)
         depth = np.where(hit, t, 0).astype(np.float32)
+        L = np.empty((H, W, 3), np.float32)
+        veil = self.water.backscatter(depth)  # lamp light scattered by the water, and daylight
+        # Shade in strips of rows: a strip's temporaries stay in the CPU cache (several times
+        # faster than whole-frame arrays for this long chain of elementwise steps).
+        step = max(1, STRIP_PIXELS // W)
+        for r0 in range(0, H, step):
+            rows = slice(r0, min(r0 + step, H))
+            L[rows] = self._shade(rows, Rf, c, tuple(p[rows] for p in d), depth[rows], hit[rows], cyl[rows],
+                                  which[rows], axial[rows])
+            L[rows] += veil[rows]
+        out = (L, depth)
+        self._bg_cache = (key, out)
+        return out
+
+    def _shade(self, rows, Rf, c, d, depth, hit, cyl, which, axial):
+        """Surface radiance at the camera (rows of the frame): textures, normals, lamps."""
+        ru, rv = self.ru[rows], self.rv[rows]
         px = np.float32(c[0]) + depth * d[0]
         py = np.float32(c[1]) + depth * d[1]
 
@@ -137,8 +156,8 @@ class Recording:
         nx, ny, nz = nx * inv, ny * inv, nz * inv
 
         # Fine detail, band-limited to what a pixel can show (no shimmering at range).
-        rng_m = depth * self.ray_norm
-        cos_i = -(nx * d[0] + ny * d[1] + nz * d[2]) * self.inv_ray_norm
+        rng_m = depth * self.ray_norm[rows]
+        cos_i = -(nx * d[0] + ny * d[1] + nz * d[2]) * self.inv_ray_norm[rows]
         cos_i = np.clip(cos_i, 0.2, 1.0)
         inv_foot = np.float32(self.intr.fx) * cos_i / np.maximum(rng_m, np.float32(1e-3))  # px per metre
         # Octaves fade in from 1.5 to 3.5 pixels per feature; shell hash and pebbles are the
@@ -176,10 +195,7 @@ class Recording:
             att = term if att is None else att + term
         L = albedo * att * (self.water.colour / np.float32(np.pi))
         L[~hit] = 0
-        L += self.water.backscatter(depth)  # lamp light scattered by the water, and daylight
-        out = (L.astype(np.float32), depth)
-        self._bg_cache = (key, out)
-        return out
+        return L
 
     def _cylinder_table(self):
         """Per-cylinder arrays (axis point, direction, radius, frame vectors, kind), cached."""
@@ -340,7 +356,11 @@ class Recording:
             S, A, tab = self.snow(k, particles, depth, L_bg)
             rng = np.random.default_rng(np.random.SeedSequence([int(self.spec["sensor"]["seed"]), 0xA015E, k]))
             z = rng.standard_normal((H, W, 3), dtype=np.float32)
-            clean = self.develop(L_bg, k, z)
+            clean = np.empty((H, W, 3), np.uint8)
+            step = max(1, STRIP_PIXELS // W)
+            for r0 in range(0, H, step):
+                rows = slice(r0, min(r0 + step, H))
+                clean[rows] = self.develop(L_bg[rows], k, z[rows], self.vignette[rows])
             # Composite only where the snow layer is (elsewhere the snowy frame is the clean one,
             # bit for bit, by construction).
             alpha = 1 - np.exp(-A)
