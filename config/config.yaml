@@ -27,21 +27,21 @@ simulate:
       start_x_m: 21
       depth_every: 0
       camera: {altitude_m: 1.5, heading_deg: 25, pitch_deg: 40}
-      snow: {density_per_m3: 1500, seed: 12, current_mps: [0.05, 0.02, 0.0]}
+      snow: {density_per_m3: 1000, seed: 12, current_mps: [0.05, 0.02, 0.0]}
     eval_heavy:              # evaluation: another stretch of the pipeline, heavy snow ...
       path: survey
       duration_s: 10
       start_x_m: 34
       path_seed: 3
       depth_every: 10
-      snow: {density_per_m3: 900, seed: 13}
+      snow: {density_per_m3: 600, seed: 13}
     eval_light:              # ... and the same stretch (same clean twin) with light snow
       path: survey
       duration_s: 10
       start_x_m: 34
       path_seed: 3
       depth_every: 10
-      snow: {density_per_m3: 120, seed: 14}
+      snow: {density_per_m3: 100, seed: 14}
     paper_survey:            # full size (2048x1080 @ 25 fps), on request only:
       preset: paper          #   marinesnow simulate --only paper_survey
       optional: true
@@ -50,7 +50,7 @@ simulate:
       start_x_m: 34
       path_seed: 3
       depth_every: 25
-      snow: {density_per_m3: 900, seed: 15}
+      snow: {density_per_m3: 600, seed: 15}
 
 # ---------------------------------------------------------------- recordings
 # id -> a video file (MP4/MOV/MKV...) or a folder of frames (sorted by name) with its fps.
