@@ -124,3 +124,11 @@ def test_ground_truth_files_are_validated(tmp_path):
                                                     "width": 128, "height": 96}))
     K = ev.read_intrinsics(tmp_path / "intr.json", 64, 48)  # half size: pixel centres move too
     np.testing.assert_allclose(K, [[50, 0, 31.5], [0, 50, 23.5], [0, 0, 1]])
+
+
+def test_report_section_without_a_summary_says_so():
+    from marinesnow.report import ReportContext
+    from marinesnow.report import metrics as report_metrics
+
+    html = report_metrics.render([], ReportContext(config={}))
+    assert "No metrics summary" in html and 'id="metrics"' in html

@@ -11,14 +11,17 @@ from marinesnow.video import read_video
 
 @pytest.fixture(scope="module")
 def scene():
-    images, depths, poses, K = synthetic.render_sequence(8, 320, 180, step=0.06, seed=3)
+    images, depths, poses, K = synthetic.render_sequence(12, 320, 180, step=0.06, seed=3)
     return images, poses, K
 
 
 def test_sfm_recovers_the_rendered_trajectory(scene):
     images, poses, K = scene
-    for known in (K, None):
-        rec = sfm.run_sfm(images, range(10, 18), sfm.SfmOptions(max_image_size=0), K=known)
+    # Known intrinsics, then self-calibration with a one-distortion-parameter model and with the
+    # default OPENCV model. (From 8 frames self-calibration was fragile: one run in six settled
+    # on f = 5x the truth; 12 frames were stable.)
+    for known, model, f_tol in ((K, "OPENCV", 1e-9), (None, "SIMPLE_RADIAL", 0.03), (None, "OPENCV", 0.03)):
+        rec = sfm.run_sfm(images, range(10, 22), sfm.SfmOptions(max_image_size=0, camera_model=model), K=known)
         assert rec.stats["sfm_registered_fraction"] == 1.0
         assert rec.stats["sfm_points"] > 500 and rec.stats["sfm_mean_track_length"] > 3
         assert rec.stats["sfm_reprojection_error_px"] < 1.0
@@ -27,7 +30,7 @@ def test_sfm_recovers_the_rendered_trajectory(scene):
         path = np.linalg.norm(np.diff(poses[:, :3, 3], axis=0), axis=1).sum()
         assert res["rmse"] < 0.005 * path
         f = rec.cameras[10][0][0, 0]
-        assert f == pytest.approx(K[0, 0], rel=1e-9 if known is not None else 0.03)
+        assert f == pytest.approx(K[0, 0], rel=f_tol)
         # Sparse depths per frame are positive (points in front of the camera).
         assert all(np.all(rec.point_depths[f] > 0) for f in rec.registered)
 
