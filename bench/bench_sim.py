@@ -56,18 +56,26 @@ def uniform_march(o, d, tile, t_max, step=0.02):
 
 
 def raycast_times(spec: dict, repeats: int) -> tuple[float, float, float]:
+    """Median seconds per frame of our caster and of the uniform march, and their agreement.
+
+    The uniform march is slow: it is timed once, on every k-th row (at most ~30k rays),
+    and scaled by k.
+    """
     rec = Recording(resolve_spec(spec))
     R, c = rec.poses[0]
     Rf = R.astype(np.float32)
     d = tuple(Rf[i, 0] * rec.ru + Rf[i, 1] * rec.rv + Rf[i, 2] for i in range(3))
-    ours, peer = [], []
+    k = max(1, int(np.ceil(d[0].size / 30_000)))
+    dk = tuple(np.ascontiguousarray(p[::k]) for p in d)
+    ours = []
     for _ in range(repeats):
         t = time.perf_counter()
         a = raycast.heightfield_depth(c, d, rec.tile, rec.max_range, rec.intr.fx)
         ours.append(time.perf_counter() - t)
-        t = time.perf_counter()
-        b = uniform_march(c, d, rec.tile, rec.max_range)
-        peer.append(time.perf_counter() - t)
+    t = time.perf_counter()
+    b = uniform_march(c, dk, rec.tile, rec.max_range)
+    peer = [(time.perf_counter() - t) * k]
+    a = a[::k]
     fa, fb = np.isfinite(a), np.isfinite(b)
     agree = float(np.mean(np.abs(np.where(fa, a, 0) - np.where(fb, b, 0)) < 0.01))
     return statistics.median(ours), statistics.median(peer), agree

@@ -114,6 +114,7 @@ def simulate_recording(spec: dict, out_dir: str | os.PathLike, name: str | None 
     name = name or out_dir.name
     full = resolve_spec(spec, f"simulate.recordings.{name}")
     t_start = time.perf_counter()
+    cpu_start = time.process_time()
     rec = Recording(full)
     H, W, N = rec.intr.height, rec.intr.width, rec.n_frames
     every = int(full["depth_every"])
@@ -195,8 +196,9 @@ def simulate_recording(spec: dict, out_dir: str | os.PathLike, name: str | None 
         if bar is not None:
             bar.close()
     dt = time.perf_counter() - t_start
-    log.info("%s: wrote %s in %.1f s (%.1f frames/s; %.1f visible particles per frame)", name, out_dir, dt,
-             N / dt, meta["visible_particles_mean"])
+    cpu = time.process_time() - cpu_start
+    log.info("%s: wrote %s in %.1f s, %.1f s CPU (%.1f frames/s; %.1f visible particles per frame)", name, out_dir,
+             dt, cpu, N / dt, meta["visible_particles_mean"])
     return meta
 
 
