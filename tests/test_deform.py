@@ -112,3 +112,11 @@ def test_torch_kernel_equals_torchvision(i):
     g2 = torch.autograd.grad((theirs * gy).sum(), targs)
     for a, c in zip(g1, g2):
         assert rel(a, c) <= 1e-4
+
+
+def test_non_contiguous_inputs():
+    # channels-last tensors (what convolutions hand on after a flipped numpy batch)
+    x, off, w, b, mask, kw = case(9)
+    got = deform_conv2d_torch(x.to(memory_format=torch.channels_last), off.to(memory_format=torch.channels_last),
+                              w, b, mask=mask.to(memory_format=torch.channels_last), **kw)
+    assert rel(got, deform_conv2d_loop(x, off, w, b, mask=mask, **kw)) <= 1e-5

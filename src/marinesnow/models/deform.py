@@ -77,7 +77,7 @@ def deform_conv2d_torch(input, offset, weight, bias=None, stride=1, padding=0, d
         raise ValueError(f"mask must be ({B}, {G * K}, {oh}, {ow}), got {tuple(mask.shape)}")
 
     # Sampling positions in input pixels: (B, G, K, oh, ow) for rows and for columns.
-    off = offset.view(B, G, K, 2, oh, ow)
+    off = offset.reshape(B, G, K, 2, oh, ow)
     dt = offset.dtype
     ky = (torch.arange(kh, device=input.device, dtype=dt) * dh).repeat_interleave(kw)  # (K,)
     kx = (torch.arange(kw, device=input.device, dtype=dt) * dw).repeat(kh)
@@ -86,7 +86,7 @@ def deform_conv2d_torch(input, offset, weight, bias=None, stride=1, padding=0, d
     py = off[:, :, :, 0] + ky.view(1, 1, K, 1, 1) + by.view(1, 1, 1, oh, 1)
     px = off[:, :, :, 1] + kx.view(1, 1, K, 1, 1) + bx.view(1, 1, 1, 1, ow)
 
-    x = input.view(B * G, C // G, H, W)
+    x = input.reshape(B * G, C // G, H, W)
     # align_corners=True maps pixel p to -1 + 2p/(size-1); a 1-pixel axis gets a zero pixel
     # beside it, which is what the zero padding reads there anyway.
     if H == 1:
@@ -94,11 +94,11 @@ def deform_conv2d_torch(input, offset, weight, bias=None, stride=1, padding=0, d
     if W == 1:
         x, W = F.pad(x, (0, 1)), 2
     grid = torch.stack((px * (2.0 / (W - 1)) - 1.0, py * (2.0 / (H - 1)) - 1.0), dim=-1)
-    grid = grid.view(B * G, K * oh, ow, 2).to(input.dtype)
+    grid = grid.reshape(B * G, K * oh, ow, 2).to(input.dtype)
     cols = F.grid_sample(x, grid, mode="bilinear", padding_mode="zeros", align_corners=True)
-    cols = cols.view(B, G, C // G, K, oh * ow)
+    cols = cols.reshape(B, G, C // G, K, oh * ow)
     if mask is not None:
-        cols = cols * mask.view(B, G, 1, K, oh * ow).to(cols.dtype)
+        cols = cols * mask.reshape(B, G, 1, K, oh * ow).to(cols.dtype)
     # (B, groups, C/groups · K, P) against (groups, C_out/groups, C/groups · K).
     cols = cols.reshape(B, groups, cg * K, oh * ow)
     out = torch.matmul(weight.reshape(groups, cout // groups, cg * K), cols)
