@@ -107,6 +107,12 @@ _POSITIVE = {"duration_s", "fps", "width", "height", "max_range_m", "exposure_s"
              "scene.pipeline.radius_m", "scene.cable.radius_m", "scene.legs.radius_m", "scene.ripples.wavelength_m"}
 
 
+# Offsets and angles that may be negative (everything else may not).
+_SIGNED = {"start_x_m", "camera.lateral_m", "camera.heading_deg", "camera.pitch_deg", "lamps.above_m",
+           "lamps.forward_m", "lamps.toe_out_deg", "lamps.tilt_down_deg", "scene.cable.offset_m",
+           "scene.legs.first_x_m", "scene.legs.offset_m"}
+
+
 def _merge(base: dict, over: dict, where: str, strict: bool = True) -> dict:
     out = copy.deepcopy(base)
     for k, v in over.items():
@@ -157,6 +163,8 @@ def resolve_spec(spec: dict, where: str = "simulate.recordings") -> dict:
             if not (isinstance(v, list) and len(v) == len(default)
                     and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v)):
                 raise UserError(name, f"must be a list of {len(default)} numbers, got {v!r}")
+            if key != "snow.current_mps" and min(v) < 0:
+                raise UserError(name, f"must not hold negative numbers, got {v!r}")
         elif isinstance(default, (int, float)):
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
                 raise UserError(name, f"must be a number, got {v!r}")
@@ -165,7 +173,7 @@ def resolve_spec(spec: dict, where: str = "simulate.recordings") -> dict:
                 raise UserError(name, f"must be a whole number, got {v!r}")
             if key in _POSITIVE and v <= 0:
                 raise UserError(name, f"must be positive, got {v!r}")
-            if v < 0 and not key.startswith(("camera.lateral", "camera.heading", "start_x", "snow.current")):
+            if v < 0 and key not in _SIGNED:
                 raise UserError(name, f"must not be negative, got {v!r}")
     if full["snow"]["size_min_mm"] >= full["snow"]["size_max_mm"]:
         raise UserError(f"{where}.snow.size_min_mm", "must be below snow.size_max_mm")
