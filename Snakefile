@@ -10,6 +10,7 @@ configfile: "config/config.yaml"
 
 
 include: "workflow/rules/common.smk"
+include: "workflow/rules/simulate.smk"
 include: "workflow/rules/clips.smk"
 include: "workflow/rules/masks.smk"
 include: "workflow/rules/dataset.smk"

@@ -192,3 +192,10 @@ def test_cli_reports_one_line_and_exit_2(good_mkv, tmp_path):
     r = subprocess.run(cmd, capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     assert video.probe(out).frame_count == 15 and out.with_suffix(".json").exists()
+
+
+def test_rerun_is_byte_identical(h264_recording, tmp_path):
+    a = video.extract_clip(h264_recording, Fraction(7), Fraction(9), tmp_path / "a.mkv")
+    b = video.extract_clip(h264_recording, Fraction(7), Fraction(9), tmp_path / "b.mkv")
+    assert (tmp_path / "a.mkv").read_bytes() == (tmp_path / "b.mkv").read_bytes()
+    assert {k: v for k, v in a.items() if k != "clip"} == {k: v for k, v in b.items() if k != "clip"}

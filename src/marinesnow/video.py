@@ -338,6 +338,9 @@ class VideoWriter:
         if fmt is None:
             raise UserError(self.path, f"unknown video suffix (use one of {', '.join(_CONTAINER_FORMATS)})")
         self._container = av.open(str(self.tmp), mode="w", format=fmt)
+        # Reproducible files: without it Matroska writes random segment UIDs, so a rerun
+        # with the same inputs would not be byte-identical.
+        self._container.flags |= av.container.Flags.bitexact.value
         self._stream = None
         self.count = 0
 

@@ -82,18 +82,6 @@ class NpzStream:
         self.zf.close()
 
 
-def _bitexact(writer: VideoWriter) -> VideoWriter:
-    """Ask the muxer for reproducible output (Matroska otherwise writes random UIDs).
-
-    TODO(video.py): belongs in VideoWriter itself; kept here until it is.
-    """
-    import av
-
-    with contextlib.suppress(AttributeError):
-        writer._container.flags |= av.container.Flags.bitexact.value
-    return writer
-
-
 def _replace_dir(tmp: Path, out_dir: Path) -> None:
     if out_dir.exists():
         old = out_dir.with_name(f".{out_dir.name}.old{os.getpid()}")
@@ -130,8 +118,8 @@ def simulate_recording(spec: dict, out_dir: str | os.PathLike, name: str | None 
     tmp.mkdir()
     bar = None
     try:
-        snowy_w = _bitexact(VideoWriter(tmp / "video.mkv", rec.fps))
-        clean_w = _bitexact(VideoWriter(tmp / "clean.mkv", rec.fps))
+        snowy_w = VideoWriter(tmp / "video.mkv", rec.fps)
+        clean_w = VideoWriter(tmp / "clean.mkv", rec.fps)
         depth_z = NpzStream(tmp / "depth.npz")
         snow_z = NpzStream(tmp / "snow.npz")
         visible = np.zeros(N, np.int32)
