@@ -102,11 +102,12 @@ dataset:
 # schema's default (preset paper, lr 1e-4, batch 1, 20 epochs; patches from dataset.augment.crop).
 train:
   preset: tiny
-  steps: 300
+  steps: 200
   epochs: null
   batch_size: 2
   lr: 0.001
   val_every: 100
+  val_items: 16              # intermediate validations on 16 test pairs; the last one on all
   checkpoint_every: 100
   threads: 2
 

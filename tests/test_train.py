@@ -136,3 +136,11 @@ def test_value_ranges():
     u8 = torch.tensor([0, 255], dtype=torch.uint8)
     assert to_model_range(u8).tolist() == [-1.0, 1.0]
     assert to_model_range(torch.tensor([0.0, 0.5, 1.0]), (0.0, 1.0)).tolist() == [-1.0, 0.0, 1.0]
+
+
+def test_cli_registers_train():
+    from marinesnow import cli
+
+    cli._STAGE_CLIS = cli._stage_clis()
+    args = cli.build_parser().parse_args(["train", "--dataset", "s.json", "--out", "o", "--steps", "5", "--resume"])
+    assert args.command == "train" and args.steps == 5 and args.resume and args.func.__module__ == "marinesnow.train"

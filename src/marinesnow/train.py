@@ -31,7 +31,6 @@ import dataclasses
 import hashlib
 import json
 import logging
-import math
 import os
 import random
 import sys
@@ -369,7 +368,9 @@ def train(train_ds, val_ds, out_dir: str | os.PathLike, cfg: TrainConfig, *, val
                        "samples_per_s": f"{rate:.4g}"}
                 if val_ds is not None and cfg.val_every and (step % cfg.val_every == 0 or step == total):
                     if rank == 0:
-                        last_val = evaluate(model, val_ds, value_range, device, cfg.val_items, amp_dtype)
+                        # intermediate validations may use a subset; the last one uses all of it
+                        items = None if step == total else cfg.val_items
+                        last_val = evaluate(model, val_ds, value_range, device, items, amp_dtype)
                         row.update({kk: f"{v:.6g}" for kk, v in last_val.items()})
                         log.info("step %d: loss %.4f; test split PSNR %.2f dB (snowy input %.2f), SSIM %.4f (%.4f)",
                                  step, lv.item(), last_val["val_psnr"], last_val["input_psnr"], last_val["val_ssim"],
@@ -486,7 +487,12 @@ def _cli(args: argparse.Namespace) -> None:
     if args.config:
         from .config import load_yaml
 
-        base = dict(load_yaml(args.config).get("train") or {})
+        doc = load_yaml(args.config)
+        base = dict(doc.get("train") or {})
+        augment = (doc.get("dataset") or {}).get("augment") or {}
+        if augment:  # the pipeline's crop and flips, as the train rule uses them
+            base.update(patch=augment.get("crop") or base.get("patch", TrainConfig.patch),
+                        hflip=bool(augment.get("hflip", False)), vflip=bool(augment.get("vflip", False)))
     overrides = {k: v for k, v in {
         "preset": args.preset, "steps": args.steps, "epochs": args.epochs, "batch_size": args.batch_size,
         "lr": args.lr, "patch": args.patch, "val_every": args.val_every, "checkpoint_every": args.checkpoint_every,

@@ -6,7 +6,8 @@
 # resumes only a checkpoint written with the same train config and dataset).
 
 TRAIN = config["train"]
-TRAIN_GPU = 0 if TRAIN["device"] == "cpu" else TRAIN["gpus"]
+# GPUs to ask a cluster executor for: only when the config names CUDA (auto uses one if present)
+TRAIN_GPU = TRAIN["gpus"] if TRAIN["device"].startswith("cuda") else 0
 
 
 rule train:
@@ -29,8 +30,6 @@ rule train:
         mem_mb=TRAIN["mem_mb"],
         runtime=TRAIN["runtime"],
         gpu=TRAIN_GPU,
-        gpus=TRAIN_GPU,
-        nvidia_gpu=TRAIN_GPU,
     script:
         "../../scripts/train.py"
 

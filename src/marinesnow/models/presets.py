@@ -78,7 +78,7 @@ class ModelConfig:
 PRESETS: dict[str, dict] = {
     "paper": dict(frames=5, num_feat=16, deformable_groups=8, extract_blocks=5, reconstruct_blocks=10,
                   embed_dim=16, patch_size=4, depths=[8, 8, 8, 8], heads=[8, 8, 8, 8], d_state=16, ssm_expand=2),
-    "tiny": dict(frames=5, num_feat=16, deformable_groups=4, extract_blocks=1, reconstruct_blocks=2,
+    "tiny": dict(frames=5, num_feat=8, deformable_groups=2, extract_blocks=1, reconstruct_blocks=2,
                  embed_dim=16, patch_size=4, depths=[1, 1, 1, 1], heads=[2, 2, 2, 2], d_state=16, ssm_expand=2,
                  ffn_mult=2),
 }
