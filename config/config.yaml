@@ -122,6 +122,7 @@ enhance:
     median_spatial: {k: 5}
     median_adaptive: {max_k: 7}
     median_temporal: {k: 3, frames: 3}         # spatio-temporal median (Cyganek & Gongola 2018)
+    bvimamba: {kind: model, checkpoint: results/train/model.pt, tile: 384, overlap: 32, batch: 1}
     # bem: {kind: external, command: "python /opt/BEM/infer.py --input {input} --output {output}"}
   preview: true
   stills: 3

@@ -89,8 +89,9 @@ rule materialize:
 
 
 # A dataset needs clean clips and snow clips; configs without either (e.g. evaluation only)
-# build none and the report has no dataset section.
-if clean_clip_ids() and snow_clip_ids():
+# build none, train nothing, and the report has no dataset or training section.
+HAS_DATASET = bool(clean_clip_ids() and snow_clip_ids())
+if HAS_DATASET:
     REPORT_SECTIONS["dataset"] = (
         [DATASET_FILES["summary"], DATASET_FILES["manifest"], DATASET_FILES["sequences"]]
         + DATASET_FILES["stores"] + DATASET_FILES["masks"] + mask_outputs("info")

@@ -34,4 +34,5 @@ rule train:
         "../../scripts/train.py"
 
 
-REPORT_SECTIONS["train"] = ["results/train/log.csv", "results/train/summary.json"]
+if HAS_DATASET:
+    REPORT_SECTIONS["train"] = ["results/train/log.csv", "results/train/summary.json"]

@@ -1,0 +1,39 @@
+"""The whole embedded demo, as `make report` runs it, in a temporary copy of the workflow.
+
+One end-to-end run of `snakemake -j2 results/report.html` on config/config.yaml: render the
+demo footage, cut the clips, build the pseudo-ground-truth dataset, train the tiny model,
+enhance and measure the evaluation sequences, write the report. Slow (minutes) on purpose:
+it is the check that the README's first command works.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+
+import pytest
+
+from workflow_util import copy_workflow, planned_jobs, snakemake
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory):
+    work = copy_workflow(tmp_path_factory.mktemp("demo") / "repo")
+    snakemake(work, "-j2", "results/report.html", timeout=3600)
+    return work
+
+
+def test_demo_report_has_every_stage(demo):
+    page = (demo / "results" / "report.html").read_text()
+    for anchor in ("clips", "dataset", "train", "enhance", "metrics", "provenance"):
+        assert f'id="{anchor}"' in page, f"section {anchor} missing"
+    images = re.findall(r'<img src="([^"]*)"', page)
+    assert len(images) >= 20 and all(src.startswith("data:image/png;base64,") for src in images)
+    summary = json.loads((demo / "results" / "metrics" / "summary.json").read_text())
+    assert summary  # one row per method x sequence
+
+
+def test_demo_second_run_does_nothing(demo):
+    assert planned_jobs(demo) == {}
