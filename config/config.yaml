@@ -71,9 +71,9 @@ clean_clips:       # minimal-snow reference footage: the pseudo ground truth
 snow_clips:        # snowy footage with a static background: the source of the snow masks
   hover_a: {recording: hover_heavysnow, start: 0, end: 20, patches: auto}
 
-eval_sequences:    # enhanced and measured
-  eval_heavy: {recording: eval_heavy, start: 0, end: 10}
-  eval_light: {recording: eval_light, start: 0, end: 10}
+eval_sequences:    # enhanced and measured (5 s: the model runs at ~0.15 frames/s on 1 CPU core)
+  eval_heavy: {recording: eval_heavy, start: 0, end: 5}
+  eval_light: {recording: eval_light, start: 0, end: 5}
 
 # ---------------------------------------------------------------- snow masks
 masks:

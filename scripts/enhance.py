@@ -3,6 +3,13 @@ from marinesnow import logs
 from marinesnow.enhance import enhance_sequence
 
 with logs.rule(snakemake) as log:
+    # One job, its own cores: more BLAS/OpenMP threads than cores (two jobs side by side)
+    # makes torch and OpenCV spin and slows both down many times.
+    import cv2
+    import torch
+
+    torch.set_num_threads(snakemake.threads)
+    cv2.setNumThreads(snakemake.threads)
     out = snakemake.output
     stats = enhance_sequence(snakemake.wildcards.method, dict(snakemake.params.method), snakemake.input.video,
                              out.video, out.stats, checkpoint=snakemake.input.get("checkpoint"),

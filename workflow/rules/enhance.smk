@@ -40,6 +40,7 @@ rule enhance:
         stills=ENHANCE["stills"],
     log:
         "results/logs/enhance/{method}/{sequence}.log",
+    threads: ENHANCE["threads"]
     wildcard_constraints:
         method="|".join(METHODS),
         sequence="|".join(config["eval_sequences"]) or "NONE",

@@ -555,6 +555,11 @@ properties:
         minimum: 0
         default: 3
         description: PNG stills per enhanced video
+      threads:
+        type: integer
+        minimum: 1
+        default: 1
+        description: CPU threads per enhancement job (torch and OpenCV)
   # ------------------------------------------------ metrics (owner: metrics stage)
   metrics:
     type: object
