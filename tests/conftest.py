@@ -58,3 +58,14 @@ def subvo() -> Path:
     if not (SUBVO / "images").is_dir():
         pytest.skip("../shared/data/subvo is absent")
     return SUBVO
+
+
+@pytest.fixture
+def one_torch_thread():
+    """One intra-op torch thread: on a shared 2-core machine, OpenMP threads wait on each other."""
+    import torch
+
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)

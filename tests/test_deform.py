@@ -15,13 +15,7 @@ except Exception:  # absent, or a build that does not match this torch
     tv_deform_conv2d = None
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    # one intra-op thread: on a shared 2-core machine, two OpenMP threads wait on each other
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def rel(a, b):

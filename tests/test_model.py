@@ -17,13 +17,7 @@ MICRO = dict(depths=[1, 1], heads=[1, 1], embed_dim=8, num_feat=8, deformable_gr
              reconstruct_blocks=1)
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    # one intra-op thread: on a shared 2-core machine, two OpenMP threads wait on each other
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def micro(**kw) -> BVIMamba:

@@ -9,13 +9,7 @@ from marinesnow.models.scan import (available_backends, default_chunk, selective
                                     selective_scan_reference)
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    # one intra-op thread: on a shared 2-core machine, two OpenMP threads wait on each other
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def rel(a: torch.Tensor, b: torch.Tensor) -> float:
