@@ -39,6 +39,9 @@ def workdir(tmp_path_factory) -> Path:
                   "auto": {"scale": 2, "stride": 8, "delta": 15}},
         "dataset": {"splits": {"train": {"sequences": 3, "length": 12}, "test": {"sequences": 2, "length": 10}},
                     "holdout": {"clean": ["sb"]}, "augment": {"crop": 24}, "report_examples": 2},
+        # the report has a training section whenever a dataset exists: train for two steps
+        "train": {"preset": "tiny", "steps": 2, "epochs": None, "batch_size": 1, "val_every": 2,
+                  "val_items": 2, "checkpoint_every": 2, "threads": 1},
     }
     return copy_workflow(root / "repo", config)
 
@@ -66,4 +69,5 @@ def test_dataset_stage_end_to_end(workdir):
     assert len((pairs / "pairs.csv").read_text().splitlines()) == 21
     report = (res / "report.html").read_text()
     assert 'id="dataset"' in report and "Fig. 2" in report and ">ha/p0<" in report
+    assert 'id="train"' in report and (res / "train" / "model.pt").exists()
     assert report.count('src="data:image/png;base64,') >= 6
