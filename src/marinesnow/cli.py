@@ -94,31 +94,18 @@ def build_parser() -> argparse.ArgumentParser:
     en.add_argument("-q", "--quiet", action="store_true")
     en.set_defaults(func=_enhance)
 
-    for module in _STAGE_CLIS:
-        module.add_parser(sub)
+    import importlib
+
+    for name in STAGE_CLIS:
+        importlib.import_module(name).add_parser(sub)
     return p
 
 
-def _stage_clis() -> list:
-    """Stage modules that register subcommands (imported lazily: only those present)."""
-    import importlib
-
-    mods = []
-    for name in ("marinesnow.sim.cli", "marinesnow.dataset_cli", "marinesnow.train", "marinesnow.metrics.cli"):
-        try:
-            mods.append(importlib.import_module(name))
-        except ModuleNotFoundError as err:
-            if err.name != name and not name.startswith(str(err.name)):
-                raise
-    return mods
-
-
-_STAGE_CLIS: list = []
+#: Stage modules that register their own subcommands with ``add_parser(subparsers)``.
+STAGE_CLIS = ("marinesnow.sim.cli", "marinesnow.dataset_cli", "marinesnow.train", "marinesnow.metrics.cli")
 
 
 def main(argv: list[str] | None = None) -> int:
-    global _STAGE_CLIS
-    _STAGE_CLIS = _stage_clis()
     args = build_parser().parse_args(argv)
     logs.setup()
     with exit_on_user_error():
