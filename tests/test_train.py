@@ -135,6 +135,5 @@ def test_value_ranges():
 def test_cli_registers_train():
     from marinesnow import cli
 
-    cli._STAGE_CLIS = cli._stage_clis()
     args = cli.build_parser().parse_args(["train", "--dataset", "s.json", "--out", "o", "--steps", "5", "--resume"])
     assert args.command == "train" and args.steps == 5 and args.resume and args.func.__module__ == "marinesnow.train"
