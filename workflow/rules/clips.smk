@@ -22,6 +22,8 @@ rule clips:
         fps=lambda wc: clip_of(wc).fps,
     log:
         "results/logs/clips/{kind}/{clip}.log",
+    benchmark:
+        "results/benchmarks/clips/{kind}/{clip}.tsv",
     resources:
         mem_mb=2000,
         runtime=30,

@@ -29,6 +29,8 @@ rule frame_store:
         store="results/store/clean/{clip}.npy",
     log:
         "results/logs/store/{clip}.log",
+    benchmark:
+        "results/benchmarks/frame_store/{clip}.tsv",
     wildcard_constraints:
         clip=r"[A-Za-z0-9][A-Za-z0-9_.-]*",
     resources:
@@ -55,6 +57,8 @@ rule manifest:
                 "masks": {c: f"results/masks/{c}/masks.npy" for c in snow_clip_ids()}},
     log:
         "results/logs/dataset/manifest.log",
+    benchmark:
+        "results/benchmarks/manifest.tsv",
     resources:
         mem_mb=1000,
         runtime=10,
@@ -79,6 +83,8 @@ rule materialize:
         crop=lambda wc: config["dataset"]["test_crop"] if wc.split == "test" else None,
     log:
         "results/logs/dataset/materialize_{split}.log",
+    benchmark:
+        "results/benchmarks/materialize/{split}.tsv",
     wildcard_constraints:
         split="train|test",
     resources:

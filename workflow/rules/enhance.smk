@@ -40,6 +40,8 @@ rule enhance:
         stills=ENHANCE["stills"],
     log:
         "results/logs/enhance/{method}/{sequence}.log",
+    benchmark:
+        "results/benchmarks/enhance/{method}/{sequence}.tsv",
     threads: ENHANCE["threads"]
     wildcard_constraints:
         method="|".join(METHODS),

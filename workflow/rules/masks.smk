@@ -24,6 +24,8 @@ rule masks:
         settings=config["masks"],
     log:
         "results/logs/masks/{clip}.log",
+    benchmark:
+        "results/benchmarks/masks/{clip}.tsv",
     wildcard_constraints:
         clip=r"[A-Za-z0-9][A-Za-z0-9_.-]*",
     resources:

@@ -63,6 +63,8 @@ rule metrics:
         ground_truth=lambda wc: sorted(_ground_truth_files(wc.sequence)),
     log:
         "results/logs/metrics/{method}/{sequence}.log",
+    benchmark:
+        "results/benchmarks/metrics/{method}/{sequence}.tsv",
     threads: METRICS["threads"]
     wildcard_constraints:
         method="|".join(METRICS_METHODS),
@@ -82,6 +84,8 @@ rule metrics_summary:
         json="results/metrics/summary.json",
     log:
         "results/logs/metrics/summary.log",
+    benchmark:
+        "results/benchmarks/metrics_summary.tsv",
     resources:
         mem_mb=1000,
         runtime=5,
@@ -89,4 +93,6 @@ rule metrics_summary:
         "../../scripts/metrics_summary.py"
 
 
-REPORT_SECTIONS["metrics"] = ["results/metrics/summary.json", "results/metrics/summary.csv"] + metrics_outputs("frames.csv")
+REPORT_SECTIONS["summary"] = ["results/metrics/summary.json"]
+REPORT_SECTIONS["metrics"] = (["results/metrics/summary.json", "results/metrics/summary.csv"]
+                              + metrics_outputs("frames.csv") + metrics_outputs("dense.ply"))

@@ -26,6 +26,8 @@ rule simulate:
         name=lambda wc: wc.sim,
     log:
         "results/logs/simulate/{sim}.log",
+    benchmark:
+        "results/benchmarks/simulate/{sim}.tsv",
     wildcard_constraints:
         sim="|".join(map(re.escape, SIM_RECORDINGS)) or "NO_RECORDINGS",
     threads: 1

@@ -25,6 +25,8 @@ rule train:
         out_dir="results/train",
     log:
         "results/logs/train/train.log",
+    benchmark:
+        "results/benchmarks/train.tsv",
     threads: TRAIN["threads"]
     resources:
         mem_mb=TRAIN["mem_mb"],
