@@ -85,3 +85,23 @@ def test_a_bad_metrics_key_is_one_line(workdir):
         assert r.returncode != 0 and "metrics.features.detector" in r.stdout + r.stderr
     finally:
         cfg_path.write_text(original)
+
+
+def test_the_report_answers_at_a_glance_and_opens_cleanly_in_chromium(workdir, chromium):
+    from marinesnow.report.browser import check_page
+
+    snakemake(workdir, "-j2", "results/report.html")
+    page = workdir / "results" / "report.html"
+    html = page.read_text()
+    # the answer comes first: the Table I analogue, per method, before the per-sequence details
+    assert html.index('id="summary"') < html.index('id="metrics"') < html.index('id="provenance"')
+    assert "dense points (Table I)" in html and "median_spatial:" in html
+    # provenance: the time of every rule that ran, from Snakemake's benchmark files
+    prov = html[html.index('id="provenance"'):]
+    for rule in ("clips", "enhance", "metrics", "metrics_summary"):
+        assert f'<td class="l">{rule}</td>' in prov
+    shot = workdir / "results" / "report.png"
+    result = check_page(page, shot, chromium=chromium)
+    assert result.problems == [], result.problems
+    assert result.images >= 6  # summary chart, bars, 1 per-frame plot, 2 clouds, stills, clips
+    assert shot.stat().st_size > 10_000

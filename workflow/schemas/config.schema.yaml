@@ -675,5 +675,15 @@ properties:
         type: integer
         minimum: 64
         default: 240
+      smoothing:
+        type: integer
+        minimum: 1
+        default: 5
+        description: running mean (frames) of the per-frame keypoint and match plots
+      feature_dots:
+        type: integer
+        minimum: 0
+        default: 2
+        description: radius (px) of the detected features drawn on the example frames; 0 draws none
 
 required: [recordings]

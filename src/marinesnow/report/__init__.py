@@ -19,7 +19,8 @@ from . import provenance
 from .layout import page
 
 #: Display order of the sections; stages not listed come after, in registration order.
-ORDER = ["clips", "dataset", "train", "enhance", "metrics"]
+#: The answer first (does it help SLAM?), then the evidence, then how it was made.
+ORDER = ["summary", "metrics", "enhance", "train", "dataset", "clips"]
 
 
 @dataclass

@@ -11,7 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .layout import esc, img, png_data_uri, section, table
+from .enhance import method_order
+from .layout import esc, figure_uri, fmt, img, png_data_uri, pyplot, section, smooth, table
 
 #: (column, header, format) of the main table.
 COLUMNS = [
@@ -38,30 +39,8 @@ GT_COLUMNS = [
 ]
 
 
-def _fmt(v, f: str) -> str:
-    if v is None or (isinstance(v, float) and not np.isfinite(v)):
-        return "–"
-    try:
-        return f.format(v)
-    except (ValueError, TypeError):
-        return str(v)
-
-
-def _figure_uri(fig, width: int = 1000) -> str:
-    fig.canvas.draw()
-    rgba = np.asarray(fig.canvas.buffer_rgba())
-    import matplotlib.pyplot as plt
-
-    plt.close(fig)
-    return png_data_uri(np.ascontiguousarray(rgba[..., :3]), width)
-
-
 def _bars(rows: list[dict]) -> str:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     seqs = sorted({r["sequence"] for r in rows})
     methods = sorted({r["method"] for r in rows}, key=lambda m: (m != "none", m))
     keys = [("dense_points", "dense points"), ("keypoints_per_frame", "keypoints / frame"),
@@ -79,16 +58,15 @@ def _bars(rows: list[dict]) -> str:
         ax.tick_params(labelsize=8)
     axes[0].legend(fontsize=7)
     fig.tight_layout()
-    return img(_figure_uri(fig), "metrics per method", "per sequence and method")
+    return img(figure_uri(fig), "metrics per method", "per sequence and method")
 
 
-def _per_frame(frames_csvs: list[Path]) -> str:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+def _per_frame(frames_csvs: list[Path], smoothing: int) -> str:
+    """The paper's per-frame figures: keypoints and inlier matches over time, every method on
+    one plot per sequence, smoothed by a centred running mean of ``smoothing`` frames."""
     import pandas as pd
 
+    plt = pyplot()
     by_seq: dict[str, list[tuple[str, object]]] = {}
     for f in frames_csvs:
         if f.exists():
@@ -97,8 +75,8 @@ def _per_frame(frames_csvs: list[Path]) -> str:
     for seq, items in sorted(by_seq.items()):
         fig, axes = plt.subplots(1, 2, figsize=(10, 2.8), dpi=100)
         for method, df in sorted(items, key=lambda t: (t[0] != "none", t[0])):
-            axes[0].plot(df["frame"], df["keypoints"], label=method, lw=1)
-            axes[1].plot(df["frame"], df["matches_inlier"], label=method, lw=1)
+            axes[0].plot(df["frame"], smooth(df["keypoints"], smoothing), label=method, lw=1.2)
+            axes[1].plot(df["frame"], smooth(df["matches_inlier"], smoothing), label=method, lw=1.2)
         axes[0].set_title(f"{seq}: keypoints per frame", fontsize=10)
         axes[1].set_title(f"{seq}: inlier matches with the previous frame", fontsize=10)
         for ax in axes:
@@ -106,7 +84,60 @@ def _per_frame(frames_csvs: list[Path]) -> str:
             ax.tick_params(labelsize=8)
         axes[0].legend(fontsize=7)
         fig.tight_layout()
-        out.append(img(_figure_uri(fig), f"{seq} per frame"))
+        out.append(img(figure_uri(fig), f"{seq} per frame",
+                       f"running mean over {smoothing} frames" if smoothing > 1 else None))
+    return "".join(out)
+
+
+def read_cloud(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """Points ``(N, 3)`` float and colours ``(N, 3)`` uint8 RGB of a PLY file (open3d)."""
+    import open3d as o3d
+
+    pcd = o3d.io.read_point_cloud(str(path))
+    pts = np.asarray(pcd.points)
+    cols = np.asarray(pcd.colors) if pcd.has_colors() else np.full_like(pts, 0.8)
+    return pts, np.clip(cols * 255 + 0.5, 0, 255).astype(np.uint8)
+
+
+def render_cloud(points: np.ndarray, colors: np.ndarray, size: tuple[int, int] = (360, 240)) -> np.ndarray:
+    """A map view of a cloud: orthographic along its least-spread principal axis (the seabed's
+    normal), framed on the 1st-99th percentiles, nearer points painted over farther ones."""
+    w, h = size
+    image = np.full((h, w, 3), 24, np.uint8)
+    if len(points) < 3:
+        return image
+    centred = points - np.median(points, axis=0)
+    sample = centred[:: max(1, len(centred) // 20000)]
+    axes = np.linalg.svd(sample, full_matrices=False)[2]
+    axes *= np.sign(axes[np.arange(3), np.abs(axes).argmax(axis=1)])[:, None]  # deterministic signs
+    uvw = centred @ axes.T
+    lo, hi = np.percentile(uvw[:, :2], [1, 99], axis=0)
+    scale = 0.92 * min(w / max(hi[0] - lo[0], 1e-12), h / max(hi[1] - lo[1], 1e-12))
+    mid = (lo + hi) / 2
+    x = np.round((uvw[:, 0] - mid[0]) * scale + w / 2).astype(int)
+    y = np.round((uvw[:, 1] - mid[1]) * scale + h / 2).astype(int)
+    ok = (x >= 0) & (x < w) & (y >= 0) & (y < h)
+    order = np.argsort(uvw[ok, 2], kind="stable")  # later writes win: the largest w on top
+    image[y[ok][order], x[ok][order]] = colors[ok][order]
+    return image
+
+
+def _clouds(plys: list[Path], methods: list[str]) -> str:
+    by_seq: dict[str, dict[str, Path]] = {}
+    for f in plys:
+        if f.exists():
+            by_seq.setdefault(f.parent.name, {})[f.parent.parent.name] = f
+    out = []
+    for seq, files in sorted(by_seq.items()):
+        order = [m for m in methods if m in files] + sorted(set(files) - set(methods))
+        figs = []
+        for m in order:
+            pts, cols = read_cloud(files[m])
+            figs.append(img(png_data_uri(render_cloud(pts, cols)), f"{seq} {m} dense cloud",
+                            f"{m} · {len(pts):,} points"))
+        out.append(f"<h3>{esc(seq)}: dense point clouds</h3>"
+                   f'<div class="grid" style="grid-template-columns:repeat({min(len(figs), 4)},1fr)">'
+                   + "".join(figs) + "</div>")
     return "".join(out)
 
 
@@ -128,7 +159,7 @@ def render(files: list[str], ctx) -> str:
             f"neighbouring SfM frames, fused on a voxel grid (voxel = a fixed fraction of the median depth, "
             f"so the count does not depend on the reconstruction's scale).</p>"]
     body.append(table(["sequence", "method"] + [h for _, h, _ in COLUMNS],
-                      [[r["sequence"], r["method"]] + [_fmt(r.get(k), f) for k, _, f in COLUMNS] for r in rows],
+                      [[r["sequence"], r["method"]] + [fmt(r.get(k), f) for k, _, f in COLUMNS] for r in rows],
                       left=2))
     if rows:
         body.append(_bars(rows))
@@ -139,13 +170,20 @@ def render(files: list[str], ctx) -> str:
                     "poses; accuracy and completeness of the dense cloud against the rendered geometry "
                     "(tolerance 2% of the median depth).</p>")
         body.append(table(["sequence", "method"] + [h for _, h, _ in GT_COLUMNS],
-                          [[r["sequence"], r["method"]] + [_fmt(r.get(k), f) for k, _, f in GT_COLUMNS]
+                          [[r["sequence"], r["method"]] + [fmt(r.get(k), f) for k, _, f in GT_COLUMNS]
                            for r in gt_rows], left=2))
     frames = [p for p in paths if p.name == "frames.csv"]
     if frames:
-        body.append("<h3>Over time</h3>" + _per_frame(frames))
-    times = [(r["sequence"], r["method"], *[_fmt(r.get(f"time_{k}_s"), "{:.1f}") for k in
-              ("decode", "features", "sfm", "dense", "groundtruth")], _fmt(r.get("time_total_s"), "{:.1f}"))
+        body.append("<h3>Over time</h3>" + _per_frame(frames, int(ctx.options.get("smoothing", 5))))
+    plys = [p for p in paths if p.suffix == ".ply"]
+    if plys:
+        kinds = {m: (spec or {}).get("kind", m)
+                 for m, spec in ((ctx.config.get("enhance") or {}).get("methods") or {}).items()}
+        methods = method_order(list(dict.fromkeys(r["method"] for r in rows)), kinds)
+        body.append('<p class="note">Each method\'s fused dense cloud seen from above (along its '
+                    "least-spread axis), in its own SfM frame.</p>" + _clouds(plys, methods))
+    times = [(r["sequence"], r["method"], *[fmt(r.get(f"time_{k}_s"), "{:.1f}") for k in
+              ("decode", "features", "sfm", "dense", "groundtruth")], fmt(r.get("time_total_s"), "{:.1f}"))
              for r in rows]
     body.append("<h3>Time per metric (s)</h3>" + table(["sequence", "method", "decode", "features", "SfM", "dense",
                                                         "ground truth", "total"], times, left=2))
