@@ -145,28 +145,35 @@ def selective_scan_reference(u, delta, A, B, C, D=None, z=None, delta_bias=None,
 # --------------------------------------------------------------------------- chunked
 
 
-# Elements of one step's state slice (nc·b·d·n) worth keeping in cache: about 1 MB of float32.
-_SLICE_BUDGET = 1 << 18
-
-
 def default_chunk(L: int, state: int = 1) -> int:
     """Positions per chunk for a scan of length ``L`` whose state has ``state = b·d·n`` elements.
 
-    Each vectorised step works on ``nc · state`` elements (``nc`` chunks). The step count is
-    ``2T + nc`` (two sweeps within the chunks, one over the chunk ends), smallest at
-    ``nc = √(2L)``; ``nc`` is capped so that one step's slice stays cache-sized.
+    Every vectorised step works on ``nc · state`` elements (``nc = ⌈L / T⌉`` chunks, the
+    innermost, contiguous axis). Per step the Python cost is fixed, the arithmetic grows with
+    ``nc``; a slice of ``nc · state`` around 0.25–1 MB (64–256 K floats) keeps it in L2 with
+    few enough steps (measured on the bench's shape: T = 128 at L = 128², state 2048).
     """
-    L = max(int(L), 1)
-    nc = max(1, min(int(round(math.sqrt(2 * L))), _SLICE_BUDGET // max(int(state), 1), L))
+    L, state = max(int(L), 1), max(int(state), 1)
+    nc = max(1, min(L, _SLICE_ELEMENTS // state, int(math.isqrt(L))))
+    nc = max(nc, min(L, _MIN_CHUNKS))
     return -(-L // nc)
 
 
-class _Layout:
-    """Step-major chunk layout: position ``t = c·T + j`` lives at ``[j, c]``.
+# One step's slice of the state (nc·b·d·n floats) that stays in cache; and the fewest chunks
+# worth a vectorised step at all (below this the steps are too small to amortise Python).
+_SLICE_ELEMENTS = 1 << 17
+_MIN_CHUNKS = 16
+# Positions per segment of the backward's reverse sweep (its states are recomputed a segment at a time).
+_SEGMENT = 8
 
-    A ``(b, *ch, L)`` tensor becomes ``(T, nc, b, *ch)``, zero-padded at the end to ``nc·T``
-    (a padded position has Δ = 0: decay 1, input 0, so the state passes through unchanged).
-    Every slice ``[j]`` is contiguous: one vectorised step advances all chunks at once.
+
+class _Layout:
+    """Chunk layout: position ``t = c·T + j`` lives at ``[j, …, c]``, chunks innermost.
+
+    A ``(*rows, L)`` tensor becomes ``(T, *rows, nc)`` (one 2-D transpose), zero-padded at
+    the end to ``nc·T`` (a padded position has Δ = 0: decay 1, input 0, so the state passes
+    through unchanged). Slice ``[j]`` is contiguous with the chunks innermost, so every
+    broadcast of a step (over ``n`` or over the channels) runs along contiguous memory.
     """
 
     def __init__(self, L: int, T: int):
@@ -174,174 +181,195 @@ class _Layout:
         self.nc = max(1, -(-L // T))
         self.pad = self.nc * T - L
 
-    def to_steps(self, x: torch.Tensor) -> torch.Tensor:  # (b, *ch, L) -> (T, nc, b, *ch)
-        x = F.pad(x, (0, self.pad))
-        x = x.reshape(*x.shape[:-1], self.nc, self.T)
-        nd = x.dim()
-        return x.permute(nd - 1, nd - 2, *range(nd - 2)).contiguous()
+    def to_steps(self, x: torch.Tensor) -> torch.Tensor:  # (*rows, L) -> (T, *rows, nc)
+        rows = x.shape[:-1]
+        if self.pad:
+            x = F.pad(x, (0, self.pad))
+        return x.reshape(-1, self.T).t().contiguous().reshape(self.T, *rows, self.nc)
 
-    def from_steps(self, x: torch.Tensor) -> torch.Tensor:  # (T, nc, b, *ch) -> (b, *ch, L)
-        nd = x.dim()
-        x = x.permute(*range(2, nd), 1, 0)
-        return x.reshape(*x.shape[:-2], self.nc * self.T)[..., : self.L].contiguous()
+    def from_steps(self, x: torch.Tensor) -> torch.Tensor:  # (T, *rows, nc) -> (*rows, L)
+        rows = x.shape[1:-1]
+        x = x.reshape(self.T, -1).t().reshape(*rows, self.nc * self.T)
+        return x[..., : self.L].contiguous()
 
 
 class _Steps:
-    """The scan's operands in step layout, and the vectorised steps over them.
+    """The scan's operands in chunk layout, as views that broadcast against a state.
 
-    ``dts`` Δ and ``x`` Δ·u: ``(T, nc, b, g, k)``; ``Bs``, ``Cs``: ``(T, nc, b, g, n)``;
-    ``A``: ``(g, k, n)``. States are ``(nc, b, g, k, n)``: one slice, all chunks.
+    States are ``(b, g, k, n, nc)``: one position of every chunk. ``dt0``, ``u0``, ``x0``
+    (Δ·u): ``(T, b, g, k, nc)``; per position ``j``, ``dt[j]``, ``x[j]``: ``(b, g, k, 1, nc)``,
+    ``B[j]``, ``C[j]``: ``(b, g, 1, n, nc)``; ``A``: ``(g, k, n, 1)``.
     """
 
-    def __init__(self, dts, uf, A, Bs, Cs):
-        self.dts, self.uf, self.A, self.Bs, self.Cs = dts, uf, A, Bs, Cs
-        self.x = dts * uf
-        self.T = dts.shape[0]
+    def __init__(self, lay: _Layout, dt, u, A, B, C, g: int):
+        b, d, L = u.shape
+        k, n = d // g, A.shape[1]
+        self.lay, self.shape = lay, (b, g, k, n, lay.nc)
+        self.dt0 = lay.to_steps(dt.reshape(b, g, k, L))  # (T, b, g, k, nc)
+        self.u0 = lay.to_steps(u.float().reshape(b, g, k, L))
+        self.x0 = self.dt0 * self.u0
+        # per-position views (unbound once: indexing a tensor per step costs more than the step)
+        self.dt, self.x = self.dt0.unsqueeze(-2).unbind(0), self.x0.unsqueeze(-2).unbind(0)
+        self.B = lay.to_steps(B.float()).unsqueeze(3).unbind(0)
+        self.C = lay.to_steps(C.float()).unsqueeze(3).unbind(0)
+        self.A = A.float().reshape(g, k, n, 1)
+        self.T = lay.T
 
     def decay(self, j: int, out: torch.Tensor) -> torch.Tensor:
         """``exp(Δ_j A)`` of every chunk's position ``j``, into ``out``. Always <= 1."""
-        torch.mul(self.dts[j].unsqueeze(-1), self.A, out=out)
-        return out.exp_()
+        return torch.mul(self.dt[j], self.A, out=out).exp_()
+
+    def decay_over(self, first: int = 0) -> torch.Tensor:
+        """``exp(A Σ_{j >= first} Δ_j)`` per chunk, the decay across it: ``(b, g, k, n, nc)``, <= 1."""
+        return torch.exp(self.dt0[first:].sum(0).unsqueeze(-2) * self.A)
 
     def step(self, h: torch.Tensor, j: int, a: torch.Tensor) -> torch.Tensor:
         """``h ← exp(Δ_j A) h + Δ_j u_j B_j`` in place (``a`` is scratch)."""
-        h.mul_(self.decay(j, a))
-        return h.addcmul_(self.x[j].unsqueeze(-1), self.Bs[j].unsqueeze(-2))
+        return h.mul_(self.decay(j, a)).addcmul_(self.x[j], self.B[j])
 
-    def total_decay(self, first: int = 0) -> torch.Tensor:
-        """``exp(A Σ_{j >= first} Δ_j)`` per chunk: the decay across it. Always <= 1."""
-        return torch.exp(self.dts[first:].sum(0).unsqueeze(-1) * self.A)
+    def chunk_entries(self):
+        """The state entering each chunk and the state after the last position, ``(b, g, k, n, nc)``.
 
-    def entry_states(self):
-        """The state entering each chunk ``(nc, b, g, k, n)`` and the final state ``(b, g, k, n)``.
-
-        Every chunk's end state from zero (a sweep over the chunk positions, all chunks at
-        once), then the entries sequentially over the chunk ends.
+        Each chunk's end state from zero (one sweep over the positions, all chunks at
+        once), then the entries one chunk after the other: ``h0_c = decay_{c-1} h0_{c-1} + end_{c-1}``.
         """
-        h = self.x.new_zeros(*self.x.shape[1:], self.A.shape[-1])
+        h = torch.mul(self.x[0], self.B[0])
         a = torch.empty_like(h)
-        for j in range(self.T):
+        for j in range(1, self.T):
             self.step(h, j, a)
-        total = self.total_decay()
-        h0 = torch.zeros_like(h)
-        for c in range(1, h.shape[0]):
-            torch.addcmul(h[c - 1], total[c - 1], h0[c - 1], out=h0[c])
-        return h0, torch.addcmul(h[-1], total[-1], h0[-1])
+        return _carry(h, self.decay_over())
 
-    def outputs(self, h0: torch.Tensor) -> torch.Tensor:
-        """``y = Σ_n C h`` at every position ``(T, nc, b, g, k)``, from the chunk entries."""
-        h, a = h0.clone(), torch.empty_like(h0)
-        y = torch.empty_like(self.x)
-        for j in range(self.T):
-            self.step(h, j, a)
-            y[j] = torch.einsum("cbgkn,cbgn->cbgk", h, self.Cs[j])
-        return y
 
-    def states(self, h0: torch.Tensor) -> torch.Tensor:
-        """Every state ``(T, nc, b, g, k, n)`` (the backward needs them all)."""
-        H = h0.new_empty(self.T, *h0.shape)
-        a = torch.empty_like(h0)
-        prev = h0
-        for j in range(self.T):
-            torch.mul(prev, self.decay(j, a), out=H[j])
-            H[j].addcmul_(self.x[j].unsqueeze(-1), self.Bs[j].unsqueeze(-2))
-            prev = H[j]
-        return H
+def _carry(end: torch.Tensor, decay: torch.Tensor):
+    """``e_0 = 0, e_c = decay_{c-1} e_{c-1} + end_{c-1}`` over the last axis; returns ``(e, decay_last e_last + end_last)``."""
+    end, decay = end.movedim(-1, 0).contiguous(), decay.movedim(-1, 0).contiguous()
+    e = torch.zeros_like(end)
+    for c in range(1, e.shape[0]):
+        torch.addcmul(end[c - 1], decay[c - 1], e[c - 1], out=e[c])
+    last = torch.addcmul(end[-1], decay[-1], e[-1])
+    return e.movedim(0, -1).contiguous(), last
+
+
+def _carry_back(start: torch.Tensor, inner: torch.Tensor, first: torch.Tensor) -> torch.Tensor:
+    """Adjoints flowing into each chunk's last position from the next one (the reverse of :func:`_carry`).
+
+    ``start``: each chunk's chunk-local adjoint at its first position; ``inner``: the decay
+    from a chunk's last position back to its first; ``first``: the decay of a chunk's first
+    position. ``g_{nc-1} = 0, g_c = first_{c+1} (start_{c+1} + inner_{c+1} g_{c+1})``.
+    """
+    start, inner, first = (t.movedim(-1, 0).contiguous() for t in (start, inner, first))
+    g = torch.zeros_like(start)
+    for c in range(g.shape[0] - 2, -1, -1):
+        torch.mul(first[c + 1], torch.addcmul(start[c + 1], inner[c + 1], g[c + 1]), out=g[c])
+    return g.movedim(0, -1).contiguous()
 
 
 class _ChunkedScan(torch.autograd.Function):
     @staticmethod
-    def _operands(u, delta, A, B, C, delta_bias, softplus, T):
-        b, d, L = u.shape
-        Bg, Cg = _groups(B), _groups(C)
-        g, n = Bg.shape[1], A.shape[1]
-        k = d // g
-        lay = _Layout(L, T)
-        pre = delta.float() if delta_bias is None else delta.float() + delta_bias.float()[:, None]
-        dt = F.softplus(pre) if softplus else pre
-        steps = _Steps(lay.to_steps(dt.reshape(b, g, k, L)), lay.to_steps(u.float().reshape(b, g, k, L)),
-                       A.float().reshape(g, k, n), lay.to_steps(Bg.float()), lay.to_steps(Cg.float()))
-        return lay, steps, pre
-
-    @staticmethod
     def forward(ctx, u, delta, A, B, C, D, z, delta_bias, softplus, T):
         b, d, L = u.shape
-        lay, st, _ = _ChunkedScan._operands(u, delta, A, B, C, delta_bias, softplus, T)
-        h0, last = st.entry_states()
-        y = lay.from_steps(st.outputs(h0)).reshape(b, d, L)
+        g = _groups(B).shape[1]
+        lay = _Layout(L, T)
+        pre = delta.float() if delta_bias is None else delta.float() + delta_bias.float()[:, None]
+        st = _Steps(lay, F.softplus(pre) if softplus else pre, u, A, _groups(B), _groups(C), g)
+        h0, last = st.chunk_entries()
+        # the outputs: the sweep again from the true entries, y_j = Σ_n C_j h_j
+        h, a, tmp = h0.clone(), torch.empty_like(h0), torch.empty_like(h0)
+        ys = st.x0.new_empty(st.x0.shape)
+        for j in range(T):
+            st.step(h, j, a)
+            torch.sum(torch.mul(h, st.C[j], out=tmp), -2, out=ys[j])
+        y = lay.from_steps(ys).reshape(b, d, L)
         if D is not None:
-            y = y + u.float() * D.float()[:, None]
+            y = y.addcmul_(u.float(), D.float()[:, None])
         out = y if z is None else y * F.silu(z.float())
-        ctx.save_for_backward(u, delta, A, B, C, D, z, delta_bias)
+        # kept for the backward: the inputs, the chunk entries (1/T of the states) and, when
+        # gated, y before the gate; every other state is recomputed
+        ctx.save_for_backward(u, delta, A, B, C, D, z, delta_bias, h0, y if z is not None else None)
         ctx.softplus, ctx.T = softplus, T
         ctx.mark_non_differentiable(last)
         return out.to(u.dtype), last.reshape(b, d, A.shape[1])
 
     @staticmethod
     def backward(ctx, dout, _dlast):
-        u, delta, A, B, C, D, z, delta_bias = ctx.saved_tensors
+        u, delta, A, B, C, D, z, delta_bias, h0, y = ctx.saved_tensors
         softplus, T = ctx.softplus, ctx.T
         b, d, L = u.shape
         n = A.shape[1]
-        lay, st, pre = _ChunkedScan._operands(u, delta, A, B, C, delta_bias, softplus, T)
-        g, k = st.A.shape[:2]
-        h0, _ = st.entry_states()
-        H = st.states(h0)  # recomputed, not kept from the forward: memory stays O(inputs)
+        g = _groups(B).shape[1]
+        lay = _Layout(L, T)
+        pre = delta.float() if delta_bias is None else delta.float() + delta_bias.float()[:, None]
+        st = _Steps(lay, F.softplus(pre) if softplus else pre, u, A, _groups(B), _groups(C), g)
 
         dout = dout.float()
         dz = None
         if z is not None:
             zf = z.float()
             sz = torch.sigmoid(zf)
-            y = lay.from_steps(torch.matmul(H, st.Cs.unsqueeze(-1)).squeeze(-1)).reshape(b, d, L)
-            if D is not None:
-                y = y + u.float() * D.float()[:, None]
             dz = dout * y * sz * (1 + zf * (1 - sz))  # silu'(z) = σ(z)(1 + z(1 − σ(z)))
             dy = dout * zf * sz
         else:
             dy = dout
         dD = (dy * u.float()).sum((0, 2)) if D is not None else None
-        dys = lay.to_steps(dy.reshape(b, g, k, L))  # (T, nc, b, g, k)
+        dys = lay.to_steps(dy.reshape(b, g, d // g, L))  # (T, b, g, k, nc)
+        dyu = dys.unsqueeze(-2)
 
-        # The adjoint G_t = dL/dh_t follows the reverse recurrence G_t = C_t dy_t + a_{t+1} G_{t+1}:
-        # chunk-local sweeps from each chunk's end, then what flows into each chunk's end from
-        # the next one, then the sweep again with the gradients of every position on the way.
-        a = torch.empty_like(h0)
-        G = torch.zeros_like(h0)
-        for j in range(T - 1, -1, -1):
-            if j < T - 1:
-                G.mul_(st.decay(j + 1, a))
-            G.addcmul_(dys[j].unsqueeze(-1), st.Cs[j].unsqueeze(-2))
-        inner = st.total_decay(1)  # decay from a chunk's end back to its first position
-        first = st.decay(0, torch.empty_like(h0))
-        nc = G.shape[0]
-        G0 = G
-        G = torch.zeros_like(G0)  # a_{next,0} G_{next,0}: flows into each chunk's last position
-        for c in range(nc - 1, 0, -1):
-            torch.mul(first[c], torch.addcmul(G0[c], inner[c], G[c]), out=G[c - 1])
+        # The states, recomputed from the chunk entries: one sweep keeps every S-th (the entry
+        # of each segment of S positions) and takes dC_j = Σ_k dy_j h_j on the way; the reverse
+        # sweep below recomputes a segment at a time into cache-sized buffers.
+        S = min(T, _SEGMENT)
+        nseg = -(-T // S)
+        a, tmp = torch.empty_like(h0), torch.empty_like(h0)
+        x, Bs, Cs, dts, dyl = st.x, st.B, st.C, st.dt, dyu.unbind(0)
+        dC = st.x0.new_empty(T, *st.C[0].squeeze(2).shape)  # (T, b, g, n, nc)
+        entries = h0.new_empty(nseg, *h0.shape)
+        h = h0.clone()
+        for j in range(T):
+            if j % S == 0:
+                entries[j // S].copy_(h)
+            st.step(h, j, a)
+            torch.sum(torch.mul(h, dyl[j], out=tmp), 2, out=dC[j])
+
+        # The adjoint G_t = dL/dh_t follows G_t = C_t dy_t + exp(Δ_{t+1} A) G_{t+1}: chunk-local
+        # sweeps from each chunk's end, then what flows into each chunk's end from the next one,
+        # then the sweep again from those, with the gradients of every position on the way.
+        G = torch.mul(dyl[T - 1], Cs[T - 1])
+        for j in range(T - 2, -1, -1):
+            G.mul_(st.decay(j + 1, a)).addcmul_(dyl[j], Cs[j])
+        G = _carry_back(G, st.decay_over(1), st.decay(0, torch.empty_like(h0)))
 
         accA = torch.zeros_like(h0)
         q = torch.empty_like(h0)
-        ddt = torch.empty_like(st.x)
-        GB = torch.empty_like(st.x)
-        dB = torch.empty_like(st.Bs)
-        dC = torch.empty_like(st.Cs)
-        for j in range(T - 1, -1, -1):
-            if j < T - 1:
-                G.mul_(a)  # a = decay(j + 1), from the previous iteration
-            G.addcmul_(dys[j].unsqueeze(-1), st.Cs[j].unsqueeze(-2))  # G_j
-            st.decay(j, a)
-            torch.mul(G, a, out=q).mul_(H[j - 1] if j else h0)  # dL/da_j · a_j
-            accA.addcmul_(q, st.dts[j].unsqueeze(-1))
-            GB[j] = torch.matmul(G, st.Bs[j].unsqueeze(-1)).squeeze(-1)
-            ddt[j] = q.mul_(st.A).sum(-1)
-            dB[j] = torch.matmul(st.x[j].unsqueeze(-2), G).squeeze(-2)
-            dC[j] = torch.matmul(dys[j].unsqueeze(-2), H[j]).squeeze(-2)
-        ddt.addcmul_(GB, st.uf)
-        dA = accA.sum((0, 1)).reshape(d, n)
-        du = lay.from_steps(GB.mul_(st.dts)).reshape(b, d, L)
+        ddt = torch.empty_like(st.x0)  # (T, b, g, k, nc)
+        GB = torch.empty_like(st.x0)
+        dB = torch.empty_like(dC)
+        decays = h0.new_empty(S, *h0.shape)  # a_j = exp(Δ_j A) over a segment
+        carried = h0.new_empty(S, *h0.shape)  # a_j h_{j-1}
+        a_next = torch.empty_like(h0)  # a_{j+1} for the last position of a segment
+        for s in range(nseg - 1, -1, -1):
+            j0, j1 = s * S, min(T, (s + 1) * S)
+            h.copy_(entries[s])
+            for j in range(j0, j1):
+                st.decay(j, decays[j - j0])
+                torch.mul(h, decays[j - j0], out=carried[j - j0])
+                if j < j1 - 1:
+                    torch.addcmul(carried[j - j0], x[j], Bs[j], out=h)
+            for j in range(j1 - 1, j0 - 1, -1):
+                i = j - j0
+                if j < T - 1:
+                    G.mul_(decays[i + 1] if j + 1 < j1 else a_next)
+                G.addcmul_(dyl[j], Cs[j])  # G_j
+                torch.mul(G, carried[i], out=q)  # dL/da_j · a_j
+                accA.addcmul_(q, dts[j])
+                torch.sum(q.mul_(st.A), -2, out=ddt[j])
+                torch.sum(torch.mul(G, Bs[j], out=q), -2, out=GB[j])
+                torch.sum(torch.mul(G, x[j], out=q), 2, out=dB[j])
+            a_next.copy_(decays[0])
+        ddt.addcmul_(GB, st.u0)
+        dA = accA.sum((0, -1)).reshape(d, n)
+        du = lay.from_steps(GB.mul_(st.dt0)).reshape(b, d, L)
         if D is not None:
-            du = du + dy * D.float()[:, None]
+            du = du.addcmul_(dy, D.float()[:, None])
         dB, dC = lay.from_steps(dB), lay.from_steps(dC)  # (b, g, n, L)
         if B.dim() == 3:
             dB = dB.squeeze(1)
@@ -349,7 +377,7 @@ class _ChunkedScan(torch.autograd.Function):
             dC = dC.squeeze(1)
         ddelta = lay.from_steps(ddt).reshape(b, d, L)
         if softplus:
-            ddelta = ddelta * torch.sigmoid(pre)
+            ddelta = ddelta.mul_(torch.sigmoid(pre))
         ddelta_bias = ddelta.sum((0, 2)) if delta_bias is not None else None
 
         def cast(grad, like):
