@@ -24,3 +24,6 @@ rule all:
     default_target: True
     input:
         "results/report.html",
+
+
+include: "workflow/rules/phases.smk"  # phase_<name> targets for dvc.yaml
