@@ -57,7 +57,99 @@ def _out_size(size, k, s, p, d):
 
 
 def deform_conv2d_torch(input, offset, weight, bias=None, stride=1, padding=0, dilation=1, mask=None):
-    """The pure PyTorch kernel (any device, autograd through ``grid_sample``)."""
+    """The pure PyTorch kernel (any device, autograd through ``grid_sample``).
+
+    Per offset group, one ``grid_sample`` of the group's channels at all ``kh·kw`` taps, the
+    mask multiplied in, and one matrix product accumulated into a pixel-major ``(B, P, C_out)``
+    result, which is returned as a channels-last ``(B, C_out, H_out, W_out)`` tensor. Compared
+    with :func:`deform_conv2d_simple` it never builds the ``(…, 2)`` grid by stacking (the input
+    is read transposed, so the offsets' own (Δy, Δx) order is ``grid_sample``'s (x, y) order and
+    the grid is one fused multiply-add), never concatenates the groups' columns, and, without
+    autograd, applies the mask in place.
+    """
+    sh, sw = _pair(stride)
+    ph, pw = _pair(padding)
+    dh, dw = _pair(dilation)
+    B, C, H, W = input.shape
+    cout, cg, kh, kw = weight.shape
+    K = kh * kw
+    groups = C // cg
+    if cg * groups != C:
+        raise ValueError(f"weight expects {cg} input channels per group, which does not divide {C}")
+    oh, ow = _out_size(H, kh, sh, ph, dh), _out_size(W, kw, sw, pw, dw)
+    if offset.shape[0] != B or offset.shape[1] % (2 * K) or offset.shape[2:] != (oh, ow):
+        raise ValueError(f"offset must be (B={B}, 2·G·{K}, {oh}, {ow}), got {tuple(offset.shape)}")
+    G = offset.shape[1] // (2 * K)
+    if C % G:
+        raise ValueError(f"{G} offset groups do not divide {C} input channels")
+    if mask is not None and tuple(mask.shape) != (B, G * K, oh, ow):
+        raise ValueError(f"mask must be ({B}, {G * K}, {oh}, {ow}), got {tuple(mask.shape)}")
+    P, Cgo = oh * ow, C // G
+    dev, dt = input.device, input.dtype
+
+    # NCHW throughout: grid_sample reads a channels-last input and the elementwise passes
+    # read channels-last offsets and masks about twice as slowly (a no-op when already NCHW)
+    x = input.contiguous()
+    offset, mask = offset.contiguous(), None if mask is None else mask.contiguous()
+    # align_corners=True maps pixel p to -1 + 2p/(size-1); a 1-pixel axis gets a zero pixel
+    # beside it, which is what the zero padding reads there anyway.
+    if H == 1:
+        x, H = F.pad(x, (0, 0, 0, 1)), 2
+    if W == 1:
+        x, W = F.pad(x, (0, 1)), 2
+    # grid_sample's grid is (x = last axis, y = second last); on the transposed input that is
+    # (row, column), the order of the offsets: grid[..., c] = base[c] + scale[c] · offset[c].
+    xt = x.transpose(2, 3)
+    scale = (2.0 / (H - 1), 2.0 / (W - 1))
+    ky = torch.arange(kh, dtype=torch.float64).mul_(dh).repeat_interleave(kw)  # (K,)
+    kx = torch.arange(kw, dtype=torch.float64).mul_(dw).repeat(kh)
+    by = torch.arange(oh, dtype=torch.float64) * sh - ph
+    bx = torch.arange(ow, dtype=torch.float64) * sw - pw
+    base = [((ky.view(K, 1, 1) + by.view(1, oh, 1)) * scale[0] - 1.0).expand(K, oh, ow),
+            ((kx.view(K, 1, 1) + bx.view(1, 1, ow)) * scale[1] - 1.0).expand(K, oh, ow)]
+    base = [b.to(device=dev, dtype=dt) for b in base]  # (K, oh, ow) each
+    off = offset.to(dt).reshape(B, G, K, 2, oh, ow)
+    need_grad = torch.is_grad_enabled() and any(
+        t is not None and t.requires_grad for t in (input, offset, weight, bias, mask))
+    if need_grad:
+        grid = torch.stack([torch.add(base[c], off[:, :, :, c], alpha=scale[c]) for c in (0, 1)], dim=-1)
+    else:  # written in place: two passes whose inner loop runs along a row (not along the pair)
+        grid = torch.empty((B, G, K, oh, ow, 2), device=dev, dtype=dt)
+        for c in (0, 1):
+            torch.add(base[c], off[:, :, :, c], alpha=scale[c], out=grid[..., c])
+    m = None if mask is None else mask.to(dt).reshape(B, G, 1, K, P)
+
+    def columns(g):  # (B, C/G, K, P): the group's channels sampled at its taps, masked
+        cols = F.grid_sample(xt[:, g * Cgo:(g + 1) * Cgo], grid[:, g].reshape(B, K * oh, ow, 2),
+                             mode="bilinear", padding_mode="zeros", align_corners=True)
+        cols = cols.view(B, Cgo, K, P)
+        if m is not None:
+            cols = cols * m[:, g] if need_grad else cols.mul_(m[:, g])
+        return cols
+
+    if groups == 1:
+        # out[b, p, o] = bias[o] + Σ_g cols_g[b, (c, k), p] · weight[o, (g, c), k]
+        w = weight.reshape(cout, G, Cgo * K)
+        out = (bias.to(dt).view(1, 1, cout) if bias is not None else torch.zeros((), device=dev, dtype=dt)
+               ).expand(B, P, cout)
+        for g in range(G):
+            cols, wg = columns(g).reshape(B, Cgo * K, P).transpose(1, 2), w[:, g].t().expand(B, Cgo * K, cout)
+            out = out.baddbmm_(cols, wg) if g and not need_grad else torch.baddbmm(out, cols, wg)
+        return out.view(B, oh, ow, cout).permute(0, 3, 1, 2)
+    # grouped convolution: all columns, then (B, groups, C/groups · K, P) against
+    # (groups, C_out/groups, C/groups · K)
+    cols = torch.cat([columns(g) for g in range(G)], dim=1).reshape(B, groups, cg * K, P)
+    out = torch.matmul(weight.reshape(groups, cout // groups, cg * K), cols).reshape(B, cout, oh, ow)
+    if bias is not None:
+        out = out + bias.view(1, -1, 1, 1)
+    return out
+
+
+def deform_conv2d_simple(input, offset, weight, bias=None, stride=1, padding=0, dilation=1, mask=None):
+    """The first pure PyTorch kernel: one ``grid_sample`` of all groups, then one matrix product.
+
+    Kept as the plain vectorised peer of :func:`deform_conv2d_torch` (tests, benchmarks).
+    """
     sh, sw = _pair(stride)
     ph, pw = _pair(padding)
     dh, dw = _pair(dilation)
@@ -177,7 +269,9 @@ class ModulatedDeformConv2d(nn.Module):
         nn.init.zeros_(self.conv_offset.bias)
 
     def forward(self, x: torch.Tensor, guide: torch.Tensor) -> torch.Tensor:
-        o = self.conv_offset(guide)
+        # NCHW, what the kernel reads fastest: a channels-last guide is converted, not the
+        # conv's output, which has ~7x the channels (a channels-last to NCHW copy is slow)
+        o = self.conv_offset(guide.contiguous())
         n = self.groups * self.weight.shape[2] * self.weight.shape[3]
         offset, mask = o[:, : 2 * n], torch.sigmoid(o[:, 2 * n:])
         return deform_conv2d(x, offset, self.weight, self.bias, self.stride, self.padding, self.dilation, mask)

@@ -75,10 +75,41 @@ class PCDAlignment(nn.Module):
     def _up(x: torch.Tensor) -> torch.Tensor:
         return F.interpolate(x, scale_factor=2, mode="bilinear", align_corners=False)
 
-    def forward(self, nbr: list[torch.Tensor], ref: list[torch.Tensor]) -> torch.Tensor:
+    # The first offset conv of every level, and the cascading one, see (neighbour, reference)
+    # concatenated; as a sum of a conv of each half, the neighbour's half is a property of the
+    # frame alone (cacheable across the windows it is part of) and the reference's half is
+    # computed once per window instead of once per frame.
+
+    def neighbour_terms(self, nbr: list[torch.Tensor]) -> list[torch.Tensor]:
+        """Per level: the neighbour half of ``offset_conv1`` (with its bias), ``(N, nf, h, w)``."""
+        nf = nbr[0].shape[1]
+        return [F.conv2d(f, c.weight[:, :nf], c.bias, padding=1) for f, c in zip(nbr, self.offset_conv1)]
+
+    def reference_terms(self, ref: list[torch.Tensor]) -> list[torch.Tensor]:
+        """Per level the reference half of ``offset_conv1``, then that of ``cas_offset_conv1``."""
+        nf = ref[0].shape[1]
+        terms = [F.conv2d(f, c.weight[:, nf:], padding=1) for f, c in zip(ref, self.offset_conv1)]
+        return terms + [F.conv2d(ref[0], self.cas_offset_conv1.weight[:, nf:], padding=1)]
+
+    @staticmethod
+    def _plus_ref(a: torch.Tensor, r: torch.Tensor) -> torch.Tensor:
+        """``a`` ``(B·T, …)`` plus ``r`` ``(B, …)`` broadcast over the ``T`` frames of each item."""
+        if a.shape[0] == r.shape[0]:
+            return a + r
+        B = r.shape[0]
+        return (a.unflatten(0, (B, -1)) + r.unsqueeze(1)).flatten(0, 1)
+
+    def forward(self, nbr: list[torch.Tensor], ref: list[torch.Tensor], nbr_terms: list[torch.Tensor] | None = None,
+                ref_terms: list[torch.Tensor] | None = None) -> torch.Tensor:
+        """Align ``nbr`` (per level ``(B·T, nf, h, w)``) to ``ref`` (per level ``(B, nf, h, w)``,
+        the same for the ``T`` neighbours of an item) → ``(B·T, nf, H, W)``. The terms are
+        :meth:`neighbour_terms` / :meth:`reference_terms`, computed here when not given."""
+        nbr_terms = self.neighbour_terms(nbr) if nbr_terms is None else nbr_terms
+        ref_terms = self.reference_terms(ref) if ref_terms is None else ref_terms
+        nf = nbr[0].shape[1]
         up_offset = up_feat = None
         for i in range(self.LEVELS - 1, -1, -1):  # level index 0 = full resolution
-            offset = _lrelu(self.offset_conv1[i](torch.cat([nbr[i], ref[i]], dim=1)))
+            offset = _lrelu(self._plus_ref(nbr_terms[i], ref_terms[i]))
             if i == self.LEVELS - 1:
                 offset = _lrelu(self.offset_conv2[i](offset))
             else:
@@ -90,13 +121,19 @@ class PCDAlignment(nn.Module):
             if i > 0:
                 feat = _lrelu(feat)
                 up_offset, up_feat = self._up(offset) * 2, self._up(feat)
-        offset = _lrelu(self.cas_offset_conv2(_lrelu(self.cas_offset_conv1(torch.cat([feat, ref[0]], dim=1)))))
+        cas = F.conv2d(feat, self.cas_offset_conv1.weight[:, :nf], self.cas_offset_conv1.bias, padding=1)
+        offset = _lrelu(self.cas_offset_conv2(_lrelu(self._plus_ref(cas, ref_terms[-1]))))
         return _lrelu(self.cas_dcn(feat, offset))
 
 
 class AlignmentFrontEnd(nn.Module):
     """``(B, T, 3, H, W)`` → ``(B, 3, H, W)``: align every frame to the centre one, fuse, reconstruct,
-    add the centre frame. ``H`` and ``W`` must be multiples of 4 (two stride-2 pyramid levels)."""
+    add the centre frame. ``H`` and ``W`` must be multiples of 4 (two stride-2 pyramid levels).
+
+    Runs channels-last (convolutions with few channels are two to three times faster so on the
+    CPU). For video, :meth:`frame_features` of a frame can be computed once and reused by every
+    window the frame is part of, then :meth:`fuse` gives a window's output from them.
+    """
 
     def __init__(self, frames: int, in_ch: int = 3, nf: int = 16, groups: int = 8, extract_blocks: int = 5,
                  reconstruct_blocks: int = 10):
@@ -108,14 +145,36 @@ class AlignmentFrontEnd(nn.Module):
         self.reconstruction = nn.Sequential(*[ResidualBlockNoBN(nf) for _ in range(reconstruct_blocks)])
         self.conv_last = nn.Conv2d(nf, in_ch, 3, 1, 1)
 
+    def frame_features(self, frames: torch.Tensor) -> list[torch.Tensor]:
+        """``(N, 3, H, W)`` → what alignment needs of each frame alone: the pyramid's three levels,
+        then the three :meth:`PCDAlignment.neighbour_terms` (each ``(N, nf, h, w)``)."""
+        pyr = self.pyramid(frames.contiguous(memory_format=torch.channels_last))
+        return pyr + self.pcd.neighbour_terms(pyr)
+
+    def _reconstruct(self, aligned: list[torch.Tensor], centre: torch.Tensor) -> torch.Tensor:
+        # fusion (a 1×1 conv of the T aligned features concatenated) as a sum over the frames
+        nf = aligned[0].shape[1]
+        w = self.fusion.weight
+        fused = F.conv2d(aligned[0], w[:, :nf], self.fusion.bias)
+        for t in range(1, len(aligned)):
+            fused = fused + F.conv2d(aligned[t], w[:, t * nf:(t + 1) * nf])
+        return self.conv_last(self.reconstruction(fused)) + centre
+
+    def fuse(self, feats: list[list[torch.Tensor]], centre: torch.Tensor) -> torch.Tensor:
+        """The output from the :meth:`frame_features` of a window's ``T`` frames (``feats[t]``,
+        batch ``B`` each) and its centre frame ``(B, 3, H, W)``; frame by frame, so that only
+        one frame's alignment temporaries are alive at a time."""
+        L = PCDAlignment.LEVELS
+        ref = feats[self.centre][:L]
+        ref_terms = self.pcd.reference_terms(ref)
+        aligned = [self.pcd(f[:L], ref, f[L:], ref_terms) for f in feats]
+        return self._reconstruct(aligned, centre)
+
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         B, T, C, H, W = x.shape
-        feats = self.pyramid(x.reshape(B * T, C, H, W))
-        feats = [f.reshape(B, T, *f.shape[1:]) for f in feats]
-        ref = [f[:, self.centre] for f in feats]
-        # all T frames in one batch: (B·T, …) against the reference repeated T times
-        nbr = [f.reshape(B * T, *f.shape[2:]) for f in feats]
-        ref_t = [r.unsqueeze(1).expand(-1, T, -1, -1, -1).reshape(B * T, *r.shape[1:]) for r in ref]
-        aligned = self.pcd(nbr, ref_t).reshape(B, T * nbr[0].shape[1], H, W)
-        out = self.conv_last(self.reconstruction(self.fusion(aligned)))
-        return out + x[:, self.centre]
+        L = PCDAlignment.LEVELS
+        feats = self.frame_features(x.reshape(B * T, C, H, W))
+        ref = [f.unflatten(0, (B, T))[:, self.centre] for f in feats[:L]]
+        # all T frames in one batch (B·T, …) against the reference of their item
+        aligned = self.pcd(feats[:L], ref, feats[L:]).unflatten(0, (B, T))
+        return self._reconstruct([aligned[:, t] for t in range(T)], x[:, self.centre])
