@@ -42,10 +42,15 @@ def snakemake(workdir: Path, *args: str, check: bool = True, timeout: int = 1800
     return r
 
 
-def planned_jobs(workdir: Path, target: str = "results/report.html") -> dict[str, int]:
-    """Rule name -> number of jobs that a dry run of ``target`` would run."""
-    r = snakemake(workdir, "-n", target)
-    lines = (r.stdout + "\n" + r.stderr).splitlines()
+def planned_jobs(workdir: Path, target: str = "results/report.html", *args: str) -> dict[str, int]:
+    """Rule name -> number of jobs that a dry run of ``target`` (with ``args``) would run."""
+    r = snakemake(workdir, "-n", *args, target)
+    return job_stats(r.stdout + "\n" + r.stderr)
+
+
+def job_stats(output: str) -> dict[str, int]:
+    """The "Job stats:" table of a Snakemake run's output, without the 'all' and 'total' rows."""
+    lines = output.splitlines()
     counts: dict[str, int] = {}
     if "Job stats:" not in lines:
         return counts
@@ -53,5 +58,6 @@ def planned_jobs(workdir: Path, target: str = "results/report.html") -> dict[str
         parts = line.split()
         if len(parts) != 2 or parts[0] == "total" or not parts[1].isdigit():
             break
-        counts[parts[0]] = int(parts[1])
+        if parts[0] != "all":
+            counts[parts[0]] = int(parts[1])
     return counts

@@ -40,7 +40,18 @@ rule frame_store:
         "../../scripts/store.py"
 
 
+def _dataset_plan():
+    """What the manifest job composes, in words (shown by `snakemake -n`)."""
+    splits = config["dataset"]["splits"]
+    lengths = sorted({s["length"] for s in splits.values()})
+    counts = " + ".join(f"{s['sequences']} {name}" for name, s in splits.items())
+    return (f"{counts} sequences of {' / '.join(map(str, lengths))} frames from "
+            f"{len(clean_clip_ids())} clean clips and the snow masks of {len(snow_clip_ids())} snow clips")
+
+
 rule manifest:
+    message:
+        f"composition plan (manifest): {_dataset_plan()}"
     input:
         clean=expand("results/clips/clean/{clip}.json", clip=clean_clip_ids()),
         masks=mask_outputs("info"),

@@ -49,6 +49,9 @@ rule enhance:
     resources:
         mem_mb=4000,
         runtime=120,
+        # a cluster executor asks for a GPU only for a model method configured on CUDA
+        gpu=lambda wc: int(method_kind(wc.method) == "model"
+                           and str(METHODS[wc.method].get("device", "")).startswith("cuda")),
     script:
         "../../scripts/enhance.py"
 
