@@ -27,12 +27,29 @@ def demo(tmp_path_factory):
 
 def test_demo_report_has_every_stage(demo):
     page = (demo / "results" / "report.html").read_text()
-    for anchor in ("clips", "dataset", "train", "enhance", "metrics", "provenance"):
+    for anchor in ("summary", "clips", "dataset", "train", "enhance", "metrics", "provenance"):
         assert f'id="{anchor}"' in page, f"section {anchor} missing"
     images = re.findall(r'<img src="([^"]*)"', page)
     assert len(images) >= 20 and all(src.startswith("data:image/png;base64,") for src in images)
     summary = json.loads((demo / "results" / "metrics" / "summary.json").read_text())
     assert summary  # one row per method x sequence
+
+
+def test_demo_report_answers_at_a_glance_in_chromium(demo, chromium):
+    from marinesnow.report.browser import check_page
+
+    page = demo / "results" / "report.html"
+    html = page.read_text()
+    top = html[:html.index('id="metrics"')]
+    assert 'id="summary"' in top and "Does it help SLAM?" in top and "dense points (Table I)" in top
+    assert "bvimamba (ours)" in top and ("Best for mapping" in top or "For mapping" in top)
+    prov = html[html.index('id="provenance"'):]
+    for rule in ("simulate", "clips", "masks", "manifest", "train", "enhance", "metrics"):
+        assert f'<td class="l">{rule}</td>' in prov, f"no runtime for rule {rule}"
+    shot = demo / "results" / "report.png"
+    result = check_page(page, shot, chromium=chromium)
+    assert result.problems == [], result.problems
+    assert result.images >= 40 and shot.stat().st_size > 100_000
 
 
 def test_demo_second_run_does_nothing(demo):
