@@ -197,23 +197,30 @@ class _Steps:
     """The scan's operands in chunk layout, as views that broadcast against a state.
 
     States are ``(b, g, k, n, nc)``: one position of every chunk. ``dt0``, ``u0``, ``x0``
-    (Δ·u): ``(T, b, g, k, nc)``; per position ``j``, ``dt[j]``, ``x[j]``: ``(b, g, k, 1, nc)``,
-    ``B[j]``, ``C[j]``: ``(b, g, 1, n, nc)``; ``A``: ``(g, k, n, 1)``.
+    (Δ·u): ``(T, b, g, k, nc)``; ``B0``, ``C0``: ``(T, b, g, n, nc)``; per position ``j``,
+    ``dt[j]``, ``x[j]``: ``(b, g, k, 1, nc)``, ``B[j]``, ``C[j]``: ``(b, g, 1, n, nc)``;
+    ``A``: ``(g, k, n, 1)``.
     """
 
-    def __init__(self, lay: _Layout, dt, u, A, B, C, g: int):
-        b, d, L = u.shape
-        k, n = d // g, A.shape[1]
-        self.lay, self.shape = lay, (b, g, k, n, lay.nc)
-        self.dt0 = lay.to_steps(dt.reshape(b, g, k, L))  # (T, b, g, k, nc)
-        self.u0 = lay.to_steps(u.float().reshape(b, g, k, L))
-        self.x0 = self.dt0 * self.u0
+    def __init__(self, lay: _Layout, dt0, u0, A, B0, C0):
+        self.lay, self.T = lay, lay.T
+        self.dt0, self.u0, self.B0, self.C0 = dt0, u0, B0, C0
+        _, b, g, k, nc = dt0.shape
+        n = A.shape[1]
+        self.shape = (b, g, k, n, nc)
+        self.x0 = dt0 * u0
         # per-position views (unbound once: indexing a tensor per step costs more than the step)
-        self.dt, self.x = self.dt0.unsqueeze(-2).unbind(0), self.x0.unsqueeze(-2).unbind(0)
-        self.B = lay.to_steps(B.float()).unsqueeze(3).unbind(0)
-        self.C = lay.to_steps(C.float()).unsqueeze(3).unbind(0)
+        self.dt, self.x = dt0.unsqueeze(-2).unbind(0), self.x0.unsqueeze(-2).unbind(0)
+        self.B, self.C = B0.unsqueeze(3).unbind(0), C0.unsqueeze(3).unbind(0)
         self.A = A.float().reshape(g, k, n, 1)
-        self.T = lay.T
+
+    @classmethod
+    def of(cls, lay: _Layout, dt, u, A, B, C):
+        """From ``dt`` (Δ, softplus applied), ``u``: ``(b, d, L)``; ``B``, ``C``: ``(b, g, n, L)``."""
+        b, d, L = u.shape
+        g = B.shape[1]
+        return cls(lay, lay.to_steps(dt.reshape(b, g, d // g, L)), lay.to_steps(u.float().reshape(b, g, d // g, L)),
+                   A, lay.to_steps(B.float()), lay.to_steps(C.float()))
 
     def decay(self, j: int, out: torch.Tensor) -> torch.Tensor:
         """``exp(Δ_j A)`` of every chunk's position ``j``, into ``out``. Always <= 1."""
@@ -268,10 +275,9 @@ class _ChunkedScan(torch.autograd.Function):
     @staticmethod
     def forward(ctx, u, delta, A, B, C, D, z, delta_bias, softplus, T):
         b, d, L = u.shape
-        g = _groups(B).shape[1]
         lay = _Layout(L, T)
-        pre = delta.float() if delta_bias is None else delta.float() + delta_bias.float()[:, None]
-        st = _Steps(lay, F.softplus(pre) if softplus else pre, u, A, _groups(B), _groups(C), g)
+        dt = delta.float() if delta_bias is None else delta.float() + delta_bias.float()[:, None]
+        st = _Steps.of(lay, F.softplus(dt) if softplus else dt, u, A, _groups(B), _groups(C))
         h0, last = st.chunk_entries()
         # the outputs: the sweep again from the true entries, y_j = Σ_n C_j h_j
         h, a, tmp = h0.clone(), torch.empty_like(h0), torch.empty_like(h0)
@@ -279,27 +285,28 @@ class _ChunkedScan(torch.autograd.Function):
         for j in range(T):
             st.step(h, j, a)
             torch.sum(torch.mul(h, st.C[j], out=tmp), -2, out=ys[j])
-        y = lay.from_steps(ys).reshape(b, d, L)
         if D is not None:
-            y = y.addcmul_(u.float(), D.float()[:, None])
+            ys.addcmul_(st.u0, D.float().reshape(*st.shape[1:3], 1))
+        y = lay.from_steps(ys).reshape(b, d, L)
         out = y if z is None else y * F.silu(z.float())
-        # kept for the backward: the inputs, the chunk entries (1/T of the states) and, when
-        # gated, y before the gate; every other state is recomputed
-        ctx.save_for_backward(u, delta, A, B, C, D, z, delta_bias, h0, y if z is not None else None)
-        ctx.softplus, ctx.T = softplus, T
+        # kept for the backward: the operands in chunk layout (the size of the inputs; Δ after
+        # the softplus, whose derivative σ = 1 − exp(−softplus) it gives back), the chunk
+        # entries (1/T of the states) and, when gated, y before the gate; every other state
+        # is recomputed
+        ctx.save_for_backward(st.dt0, st.u0, A, st.B0, st.C0, D, z, h0, y if z is not None else None)
+        ctx.lay, ctx.softplus = lay, softplus
+        # the inputs' dtypes and ranks, for the gradients
+        ctx.like = [None if x is None else (x.dtype, x.dim()) for x in (u, delta, A, B, C, D, z, delta_bias)]
         ctx.mark_non_differentiable(last)
         return out.to(u.dtype), last.reshape(b, d, A.shape[1])
 
     @staticmethod
     def backward(ctx, dout, _dlast):
-        u, delta, A, B, C, D, z, delta_bias, h0, y = ctx.saved_tensors
-        softplus, T = ctx.softplus, ctx.T
-        b, d, L = u.shape
-        n = A.shape[1]
-        g = _groups(B).shape[1]
-        lay = _Layout(L, T)
-        pre = delta.float() if delta_bias is None else delta.float() + delta_bias.float()[:, None]
-        st = _Steps(lay, F.softplus(pre) if softplus else pre, u, A, _groups(B), _groups(C), g)
+        dt0, u0, A, B0, C0, D, z, h0, y = ctx.saved_tensors
+        lay, softplus, like = ctx.lay, ctx.softplus, ctx.like
+        st = _Steps(lay, dt0, u0, A, B0, C0)
+        T, (b, g, k, n, nc) = lay.T, st.shape
+        d, L = g * k, lay.L
 
         dout = dout.float()
         dz = None
@@ -310,19 +317,16 @@ class _ChunkedScan(torch.autograd.Function):
             dy = dout * zf * sz
         else:
             dy = dout
-        dD = (dy * u.float()).sum((0, 2)) if D is not None else None
-        dys = lay.to_steps(dy.reshape(b, g, d // g, L))  # (T, b, g, k, nc)
-        dyu = dys.unsqueeze(-2)
+        dys = lay.to_steps(dy.reshape(b, g, k, L))  # (T, b, g, k, nc)
+        x, Bs, Cs, dts, dyl = st.x, st.B, st.C, st.dt, dys.unsqueeze(-2).unbind(0)
 
         # The states, recomputed from the chunk entries: one sweep keeps every S-th (the entry
         # of each segment of S positions) and takes dC_j = Σ_k dy_j h_j on the way; the reverse
         # sweep below recomputes a segment at a time into cache-sized buffers.
         S = min(T, _SEGMENT)
-        nseg = -(-T // S)
+        entries = h0.new_empty(-(-T // S), *h0.shape)
+        dC = torch.empty_like(B0)  # (T, b, g, n, nc)
         a, tmp = torch.empty_like(h0), torch.empty_like(h0)
-        x, Bs, Cs, dts, dyl = st.x, st.B, st.C, st.dt, dyu.unbind(0)
-        dC = st.x0.new_empty(T, *st.C[0].squeeze(2).shape)  # (T, b, g, n, nc)
-        entries = h0.new_empty(nseg, *h0.shape)
         h = h0.clone()
         for j in range(T):
             if j % S == 0:
@@ -333,6 +337,8 @@ class _ChunkedScan(torch.autograd.Function):
         # The adjoint G_t = dL/dh_t follows G_t = C_t dy_t + exp(Δ_{t+1} A) G_{t+1}: chunk-local
         # sweeps from each chunk's end, then what flows into each chunk's end from the next one,
         # then the sweep again from those, with the gradients of every position on the way.
+        # (A reverse sweep rather than Σ_j C_j dy_j Π_{i<=j} a_i along the forward one: such
+        # running products of decays linger in the subnormal range, and subnormals are slow.)
         G = torch.mul(dyl[T - 1], Cs[T - 1])
         for j in range(T - 2, -1, -1):
             G.mul_(st.decay(j + 1, a)).addcmul_(dyl[j], Cs[j])
@@ -346,7 +352,7 @@ class _ChunkedScan(torch.autograd.Function):
         decays = h0.new_empty(S, *h0.shape)  # a_j = exp(Δ_j A) over a segment
         carried = h0.new_empty(S, *h0.shape)  # a_j h_{j-1}
         a_next = torch.empty_like(h0)  # a_{j+1} for the last position of a segment
-        for s in range(nseg - 1, -1, -1):
+        for s in range(entries.shape[0] - 1, -1, -1):
             j0, j1 = s * S, min(T, (s + 1) * S)
             h.copy_(entries[s])
             for j in range(j0, j1):
@@ -365,26 +371,30 @@ class _ChunkedScan(torch.autograd.Function):
                 torch.sum(torch.mul(G, Bs[j], out=q), -2, out=GB[j])
                 torch.sum(torch.mul(G, x[j], out=q), 2, out=dB[j])
             a_next.copy_(decays[0])
-        ddt.addcmul_(GB, st.u0)
-        dA = accA.sum((0, -1)).reshape(d, n)
-        du = lay.from_steps(GB.mul_(st.dt0)).reshape(b, d, L)
-        if D is not None:
-            du = du.addcmul_(dy, D.float()[:, None])
-        dB, dC = lay.from_steps(dB), lay.from_steps(dC)  # (b, g, n, L)
-        if B.dim() == 3:
-            dB = dB.squeeze(1)
-        if C.dim() == 3:
-            dC = dC.squeeze(1)
-        ddelta = lay.from_steps(ddt).reshape(b, d, L)
+
+        ddt.addcmul_(GB, u0)  # dL/dΔ; GB = dL/d(Δu)
         if softplus:
-            ddelta = ddelta.mul_(torch.sigmoid(pre))
-        ddelta_bias = ddelta.sum((0, 2)) if delta_bias is not None else None
+            ddt.mul_(torch.expm1(-dt0).neg_())  # softplus' = σ(pre) = 1 − exp(−softplus(pre))
+        du = GB.mul_(dt0)
+        dD = None
+        if D is not None:
+            du.addcmul_(dys, D.float().reshape(g, k, 1))
+            dD = (dys * u0).sum((0, 1, 4)).reshape(d)
+        dA = accA.sum((0, -1)).reshape(d, n)
+        du = lay.from_steps(du).reshape(b, d, L)
+        ddelta = lay.from_steps(ddt).reshape(b, d, L)
+        dB, dC = lay.from_steps(dB), lay.from_steps(dC)  # (b, g, n, L)
+        if like[3][1] == 3:
+            dB = dB.squeeze(1)
+        if like[4][1] == 3:
+            dC = dC.squeeze(1)
+        ddelta_bias = ddelta.sum((0, 2)) if like[7] is not None else None
 
-        def cast(grad, like):
-            return None if grad is None or like is None else grad.to(like.dtype)
+        def cast(grad, i):
+            return None if grad is None or like[i] is None else grad.to(like[i][0])
 
-        return (cast(du, u), cast(ddelta, delta), cast(dA, A), cast(dB, B), cast(dC, C), cast(dD, D),
-                cast(dz, z), cast(ddelta_bias, delta_bias), None, None)
+        return (cast(du, 0), cast(ddelta, 1), cast(dA, 2), cast(dB, 3), cast(dC, 4), cast(dD, 5), cast(dz, 6),
+                cast(ddelta_bias, 7), None, None)
 
 
 def selective_scan_chunked(u, delta, A, B, C, D=None, z=None, delta_bias=None, delta_softplus=False,
