@@ -199,11 +199,14 @@ plots:
       x: step
       y:
         results/train/log.csv: [val_psnr, input_psnr]
-  - results/dvc/plots/keypoints:     # keypoints per frame, one line per sequence/method
+  # per evaluation sequence (one file each), one line per method, as in the report:
+  - results/dvc/plots/keypoints:
       x: frame
       y: keypoints
+      template: per_method
       title: Keypoints per frame
-  - results/dvc/plots/matches:       # verified frame-to-frame matches per frame
+  - results/dvc/plots/matches:       # verified frame-to-frame matches
       x: frame
       y: matches_inlier
+      template: per_method
       title: Inlier matches per frame

@@ -38,8 +38,8 @@ for _phase, _targets in PHASES.items():
 
 # The metrics in the shapes DVC reads (part of the metrics phase, not of `all`):
 #   results/dvc/metrics.json   {sequence/method: headline figures}: `dvc metrics show|diff`
-#   results/dvc/plots/{keypoints,matches}/{sequence}__{method}.csv: `dvc plots show|diff`,
-#   one line per file, like the report's per-frame figures.
+#   results/dvc/plots/{keypoints,matches}/{sequence}.csv: frame, method, value, for
+#   `dvc plots show|diff` (template .dvc/plots/per_method.json: one line per method).
 DVC_METRICS = ["keypoints_per_frame", "matches_inlier_per_pair", "sfm_registered_fraction", "sfm_points",
                "dense_points", "dense_points_vs_none", "psnr", "ssim", "ate_rmse"]
 DVC_PLOTS = {"keypoints": "keypoints", "matches": "matches_inlier"}
@@ -51,8 +51,7 @@ rule dvc_views:
         frames=metrics_outputs("frames.csv"),
     output:
         metrics="results/dvc/metrics.json",
-        plots=expand("results/dvc/plots/{plot}/{sequence}__{method}.csv", plot=DVC_PLOTS,
-                     sequence=METRICS_SEQUENCES, method=METRICS_METHODS),
+        plots=expand("results/dvc/plots/{plot}/{sequence}.csv", plot=DVC_PLOTS, sequence=METRICS_SEQUENCES),
     params:
         figures=DVC_METRICS,
         columns=DVC_PLOTS,
@@ -67,14 +66,12 @@ rule dvc_views:
         figures = {f"{r['sequence']}/{r['method']}": {k: r[k] for k in params.figures if r.get(k) is not None}
                    for r in rows}
         Path(output.metrics).write_text(json.dumps(figures, indent=1, sort_keys=True) + "\n")
-        for frames in input.frames:
-            method, sequence = Path(frames).parts[-3:-1]
-            with open(frames, newline="") as f:
-                table = list(csv.DictReader(f))
-            for plot, column in params.columns.items():
-                out = Path(f"results/dvc/plots/{plot}/{sequence}__{method}.csv")
-                with open(out, "w", newline="") as f:
-                    w = csv.writer(f)
-                    w.writerow(["frame", column])
-                    w.writerows([r["frame"], r[column]] for r in table if r[column] != "")
-        Path(log[0]).write_text(f"{len(figures)} rows, {len(input.frames)} per-frame tables\n")
+        for plot, column in params.columns.items():
+            for sequence in METRICS_SEQUENCES:
+                with open(f"results/dvc/plots/{plot}/{sequence}.csv", "w", newline="") as out:
+                    w = csv.writer(out)
+                    w.writerow(["frame", "method", column])
+                    for method in METRICS_METHODS:
+                        with open(f"results/metrics/{method}/{sequence}/frames.csv", newline="") as f:
+                            w.writerows([r["frame"], method, r[column]] for r in csv.DictReader(f) if r[column])
+        Path(log[0]).write_text(f"{len(figures)} rows of figures, {len(params.columns) * len(METRICS_SEQUENCES)} plot tables\n")
