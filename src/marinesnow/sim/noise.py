@@ -12,6 +12,9 @@ same part of the scene sees the same texture, whatever part of the world its til
 
 from __future__ import annotations
 
+import functools
+from statistics import NormalDist
+
 import cv2
 import numpy as np
 
@@ -98,3 +101,27 @@ def _remap_wrap(tile: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
     vv = np.concatenate([v.ravel(), np.zeros(pad, np.float32)]).reshape(side, side)
     out = cv2.remap(tile, uu, vv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     return out.ravel()[:n].reshape(u.shape)
+
+
+# ---------------------------------------------------------------------------- sensor noise
+NORMAL_LEVELS = 1 << 16  # distinct values of gaussian_field (16 random bits per sample)
+
+
+@functools.cache
+def normal_table() -> np.ndarray:
+    """(NORMAL_LEVELS,) float32: the standard normal's quantiles at the centres of equal
+    probability bins, rescaled to unit variance (the bins' tails beyond 4.3 sigma are cut)."""
+    inv = NormalDist().inv_cdf
+    q = np.array([inv((i + 0.5) / NORMAL_LEVELS) for i in range(NORMAL_LEVELS)])
+    return (q / np.sqrt(np.mean(q * q))).astype(np.float32)
+
+
+def gaussian_field(rng: np.random.Generator, shape: tuple) -> np.ndarray:
+    """Independent standard-normal float32 samples of ``shape`` (sensor noise): 16 random
+    bits each, looked up in :func:`normal_table`. Four to five times faster than
+    ``rng.standard_normal``. The values are quantised in bins of equal probability, at most
+    0.004 sigma wide within 3 sigma: for the sensor's noise (sigma of a few grey levels) far
+    below the one grey level the display quantises to."""
+    n = int(np.prod(shape))
+    bits = np.frombuffer(rng.bytes(2 * n), np.dtype("<u2"))
+    return np.take(normal_table(), bits).reshape(shape)

@@ -25,21 +25,58 @@ NEAR = 0.05          # metres: nothing is closer than the camera housing's port
 ON_SURFACE_M = 0.0004  # an interpolated hit this close to the surface (in height) is kept
 
 
+REMAP_COLS = 4096  # row length of the maps of long 1-D lookups (remap takes < 32767 columns)
+
+
 def _remap(src: np.ndarray, gx: np.ndarray, gy: np.ndarray) -> np.ndarray:
-    """Bilinear lookup of ``src`` at fractional (column, row) maps of any shape."""
+    """Bilinear lookup of ``src`` at fractional (column, row) maps of any shape.
+
+    Long or 1-D maps are viewed as rows of ``REMAP_COLS`` plus one short row for the rest,
+    remapped straight into the output (no padded copies of the maps).
+    """
     shape = gx.shape
     if gx.ndim == 2 and shape[1] <= 32000:
-        out = cv2.remap(src, gx, gy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-        return out
+        return cv2.remap(src, gx, gy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    gx = np.ascontiguousarray(gx).reshape(-1)
+    gy = np.ascontiguousarray(gy).reshape(-1)
     n = gx.size
-    cols = 4096
-    rows = -(-n // cols)
-    pad = rows * cols - n
-    fx = np.concatenate([gx.ravel(), np.zeros(pad, np.float32)]).reshape(rows, cols)
-    fy = np.concatenate([gy.ravel(), np.zeros(pad, np.float32)]).reshape(rows, cols)
-    out = cv2.remap(src, fx, fy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    out = out.reshape((rows * cols,) + src.shape[2:])[:n]
-    return out.reshape(shape + src.shape[2:])
+    out = np.empty((n,) + src.shape[2:], src.dtype)
+    m = n - n % REMAP_COLS
+    ch = src.shape[2:]
+    if m:
+        cv2.remap(src, gx[:m].reshape(-1, REMAP_COLS), gy[:m].reshape(-1, REMAP_COLS), cv2.INTER_LINEAR,
+                  dst=out[:m].reshape((-1, REMAP_COLS) + ch), borderMode=cv2.BORDER_REPLICATE)
+    if m < n:
+        cv2.remap(src, gx[m:].reshape(1, -1), gy[m:].reshape(1, -1), cv2.INTER_LINEAR,
+                  dst=out[m:].reshape((1, -1) + ch), borderMode=cv2.BORDER_REPLICATE)
+    return out.reshape(shape + ch)
+
+
+def _mask(cond: np.ndarray) -> np.ndarray:
+    """All-ones / all-zeros uint32 words from a boolean array, for :func:`_sel`."""
+    return np.negative(cond.view(np.int8), dtype=np.int32).view(np.uint32)
+
+
+def _sel(mask: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.where(cond, a, b)`` for float32 arrays of one shape, exactly (bit for bit), with
+    ``mask = _mask(cond)``: bit operations, no branches. ``np.where`` mispredicts on the
+    unordered masks of root finding and is three to four times slower."""
+    bu = b.view(np.uint32)
+    x = np.bitwise_xor(a.view(np.uint32), bu)
+    x &= mask
+    x ^= bu
+    return x.view(np.float32)
+
+
+def _leading(neg: np.ndarray) -> np.ndarray:
+    """Per column of a (steps, n) boolean array, the index of its first True (``steps`` if
+    none), as int64. A short loop over the rows: much faster than ``argmax`` on axis 0."""
+    seen = np.zeros(neg.shape[1], bool)
+    count = np.zeros(neg.shape[1], np.int64)
+    for row in neg:
+        seen |= row
+        count += ~seen
+    return count
 
 
 def sample(tile, src: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -114,20 +151,25 @@ def _march(rays: _Rays, ta, tb, n_steps: int, chunk: int = 6):
         ks = np.arange(k + 1, min(k + chunk, n_steps) + 1, dtype=np.float32)[:, None]
         t = ta[active][None, :] + ks * step[active][None, :]
         fv = sub.f(t)
-        neg = fv <= 0
-        any_neg = neg.any(0)
+        na = t.shape[1]
+        lead = _leading(fv <= 0)
+        any_neg = lead < t.shape[0]
         cols = np.flatnonzero(any_neg)
-        first = np.argmax(neg[:, cols], 0)
+        first = lead[cols]
         hit = active[cols]
-        hi[hit] = t[first, cols]
-        fhi[hit] = fv[first, cols]
-        before = np.maximum(first - 1, 0)
-        lo[hit] = np.where(first > 0, t[before, cols], t_prev[hit])
-        flo[hit] = np.where(first > 0, fv[before, cols], f_prev[hit])
+        tf, ff = t.reshape(-1), fv.reshape(-1)
+        at = first * na + cols
+        hi[hit] = tf[at]
+        fhi[hit] = ff[at]
+        inner = _mask(first > 0)
+        before = np.maximum(at - na, cols)
+        lo[hit] = _sel(inner, tf[before], t_prev[hit])
+        flo[hit] = _sel(inner, ff[before], f_prev[hit])
         found[hit] = True
         rest = np.flatnonzero(~any_neg)
-        t_prev[active[rest]] = t[-1, rest]
-        f_prev[active[rest]] = fv[-1, rest]
+        last = (t.shape[0] - 1) * na + rest
+        t_prev[active[rest]] = tf[last]
+        f_prev[active[rest]] = ff[last]
         active = active[rest]
         k += chunk
     return lo, hi, flo, fhi, found, inside
@@ -141,11 +183,8 @@ def _refine(rays: _Rays, lo, hi, flo, fhi, iters: int = 3):
         t = np.where(denom > 1e-9, lo + w * flo / np.maximum(denom, 1e-9), lo + 0.5 * w)
         t = np.clip(t, lo + 0.1 * w, hi - 0.1 * w)
         ft = rays.f(t)
-        pos = ft > 0
-        lo = np.where(pos, t, lo)
-        flo = np.where(pos, ft, flo)
-        hi = np.where(pos, hi, t)
-        fhi = np.where(pos, fhi, ft)
+        pos = _mask(ft > 0)
+        lo, flo, hi, fhi = _sel(pos, t, lo), _sel(pos, ft, flo), _sel(pos, hi, t), _sel(pos, fhi, ft)
     denom = flo - fhi
     return np.where(denom > 1e-9, lo + (hi - lo) * flo / np.maximum(denom, 1e-9), 0.5 * (lo + hi))
 
@@ -162,13 +201,12 @@ def _illinois(rays: _Rays, lo, hi, flo, fhi, iters: int):
         tm = lo + (hi - lo) * frac
         fm = rays.f(tm)
         pos = fm > 0
-        # Keep the bracket; halve the f of an endpoint retained twice in a row.
-        np.multiply(flo, half, out=flo, where=kept_lo & ~pos)
-        np.multiply(fhi, half, out=fhi, where=kept_hi & pos)
-        lo = np.where(pos, tm, lo)
-        flo = np.where(pos, fm, flo)
-        hi = np.where(pos, hi, tm)
-        fhi = np.where(pos, fhi, fm)
+        # Keep the bracket; halve the f of an endpoint retained twice in a row (times 1 or
+        # 0.5: exact, and branch-free).
+        flo = flo * (np.float32(1) - half * (kept_lo & ~pos))
+        fhi = fhi * (np.float32(1) - half * (kept_hi & pos))
+        m = _mask(pos)
+        lo, flo, hi, fhi = _sel(m, tm, lo), _sel(m, fm, flo), _sel(m, hi, tm), _sel(m, fhi, fm)
         kept_lo, kept_hi = ~pos, pos
     return lo + (hi - lo) * np.clip(flo / np.maximum(flo - fhi, tiny), 0.0, 1.0)
 
@@ -229,8 +267,9 @@ def _from_coarse(rays, t0, t1, ok, tc, fc, f, h, w, fx, t_max, big, out):
     j1 = np.minimum(j0 + 1, wc - 1)
     fy = np.clip(yc - i0, 0, 1).astype(np.float32)[:, None]
     fxx = np.clip(xc - j0, 0, 1).astype(np.float32)[None, :]
-    t00, t01 = tc[i0][:, j0], tc[i0][:, j1]
-    t10, t11 = tc[i1][:, j0], tc[i1][:, j1]
+    r0, r1 = tc[i0], tc[i1]
+    t00, t01 = r0[:, j0], r0[:, j1]
+    t10, t11 = r1[:, j0], r1[:, j1]
     tmin = np.minimum(np.minimum(t00, t01), np.minimum(t10, t11)).ravel()
     tmax = np.maximum(np.maximum(t00, t01), np.maximum(t10, t11)).ravel()
     bil = ((1 - fy) * ((1 - fxx) * t00 + fxx * t01) + fy * ((1 - fxx) * t10 + fxx * t11)).ravel()
@@ -249,7 +288,8 @@ def _from_coarse(rays, t0, t1, ok, tc, fc, f, h, w, fx, t_max, big, out):
         smooth = cand & all_hit & (twist < 0.02 * bil)
         fi = rays.f(bil)
         done = smooth & (np.abs(fi) < ON_SURFACE_M)
-        out[done] = bil[done]
+        di = np.flatnonzero(done)  # (index arrays: boolean masks this unordered are slow)
+        out[di] = bil[di]
         cand &= ~done
         # 2. else a tight bracket round it: halved once (keeping the first crossing), then
         #    regula falsi.
@@ -264,16 +304,17 @@ def _from_coarse(rays, t0, t1, ok, tc, fc, f, h, w, fx, t_max, big, out):
             fa, fm, fb = sub.f(np.stack([ta2, tm, tb2]))
             first = fm <= 0  # the first half holds a crossing: take it (the first root)
             good = (fa > 0) & (first | (fb <= 0))
-            lo, flo = np.where(first, ta2, tm), np.where(first, fa, fm)
-            hi, fhi = np.where(first, tm, tb2), np.where(first, fm, fb)
-            out[idx[good]] = _illinois(sub, lo, hi, flo, fhi, 2)[good]
-            cand[idx[good]] = False
+            m = _mask(first)
+            lo, flo, hi, fhi = _sel(m, ta2, tm), _sel(m, fa, fm), _sel(m, tm, tb2), _sel(m, fm, fb)
+            g = np.flatnonzero(good)
+            out[idx[g]] = _illinois(sub, lo, hi, flo, fhi, 2)[g]
+            cand[idx[g]] = False
     ta = np.maximum(t0, np.where(all_hit, bil - slack, tmin - margin))
     tb = np.minimum(t1, np.where(all_hit, bil + slack, t1))
     unresolved = [np.flatnonzero(ok & (tmin < big) & cand & ~(ta < tb))]
     cand &= ta < tb
     span = (tb - ta) * rays.length()
-    steps = np.where(span < 0.09, 3, np.where(span < 0.18, 6, np.where(span < 0.36, 12, 24)))
+    steps = np.array([3, 6, 12, 24])[np.searchsorted(np.array([0.09, 0.18, 0.36], np.float32), span, side="right")]
     for n in (3, 6, 12, 24):
         idx = np.flatnonzero(cand & (steps == n))
         if idx.size:

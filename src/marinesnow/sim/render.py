@@ -15,7 +15,7 @@ import numpy as np
 
 from . import raycast
 from .camera import Intrinsics, Path
-from .noise import NoiseBank
+from .noise import NoiseBank, gaussian_field
 from .scene import GROWTH, STEEL, Scene, _smoothstep
 from .snow import Particles, footprint_radius, splat, to_camera
 from .water import Water, tone
@@ -142,9 +142,10 @@ class Recording:
         px = np.float32(c[0]) + depth * d[0]
         py = np.float32(c[1]) + depth * d[1]
 
-        surf = raycast.sample(self.tile, self.tile.surface, px, py)
-        geom = raycast.sample(self.tile, self.tile.geom, px, py)
-        speck = raycast.sample(self.tile, self.tile.speck, px, py)
+        gx, gy = self.tile.grid_coords(px, py)
+        surf = raycast._remap(self.tile.surface, gx, gy)
+        geom = raycast._remap(self.tile.geom, gx, gy)
+        speck = raycast._remap(self.tile.speck, gx, gy)
         albedo, amp, nrm = surf[..., :3], surf[..., 3], geom[..., :3]
         tex_u, tex_v = px, py + geom[..., 3]
         if cyl.any():
@@ -355,7 +356,7 @@ class Recording:
             L_bg, depth = self.background(R, c)
             S, A, tab = self.snow(k, particles, depth, L_bg)
             rng = np.random.default_rng(np.random.SeedSequence([int(self.spec["sensor"]["seed"]), 0xA015E, k]))
-            z = rng.standard_normal((H, W, 3), dtype=np.float32)
+            z = gaussian_field(rng, (H, W, 3))
             clean = np.empty((H, W, 3), np.uint8)
             step = max(1, STRIP_PIXELS // W)
             for r0 in range(0, H, step):

@@ -18,6 +18,7 @@ the tile, so two recordings that view the same place see the same scene.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -76,11 +77,12 @@ class Tile:
     def normal(self) -> np.ndarray:
         return self.geom[..., :3]
 
-    @property
+    # Cached: the ray caster asks for them several times a frame (a full scan of the grid each).
+    @cached_property
     def hmin(self) -> float:
         return float(self.height.min())
 
-    @property
+    @cached_property
     def hmax(self) -> float:
         return float(self.height.max())
 

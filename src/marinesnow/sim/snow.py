@@ -72,6 +72,8 @@ class Particles:
         boxes = list(p["box_m"])[: len(edges) - 1]
         boxes += [boxes[-1]] * (len(edges) - 1 - len(boxes))
         pos, diam, size = [], [], []
+        self._classes = []  # (first, end, cube side) of each size class: contiguous in the arrays
+        first = 0
         for lo, hi, L in zip(edges[:-1], edges[1:], boxes):
             frac = power_law_cdf(hi, dmin, dmax, slope) - power_law_cdf(lo, dmin, dmax, slope)
             n = int(self.rng.poisson(p["density_per_m3"] * frac * L ** 3))
@@ -79,6 +81,8 @@ class Particles:
             pos.append(c[:, None] + self.rng.uniform(-L / 2, L / 2, (3, n)))
             diam.append(sample_diameters(self.rng, n, lo, hi, slope))
             size.append(np.full(n, L))
+            self._classes.append((first, first + n, float(L)))
+            first += n
         self.pos = np.concatenate(pos, 1)
         self.diam = np.concatenate(diam)
         self.box = np.concatenate(size)
@@ -88,7 +92,6 @@ class Particles:
         self.tau = float(p["turbulence_tau_s"])
         self.vel = self.sigma * self.rng.standard_normal((3, n), dtype=np.float32)   # stationary OU start
         self.drift = np.asarray(p["current_mps"], np.float64) + np.array([0, 0, -p["sink_mps"]])
-        self._boxes = np.unique(self.box)
 
     @staticmethod
     def box_centre(centre, forward, L):
@@ -117,8 +120,8 @@ class Particles:
         """Positions (3, n) folded into each particle's cube around the camera (the stored
         positions stay unwrapped)."""
         out = np.empty_like(self.pos)
-        for L in self._boxes:
-            m = self.box == L if len(self._boxes) > 1 else slice(None)
+        for first, end, L in self._classes:
+            m = slice(first, end)
             c = self.box_centre(centre, forward, L)
             rel = self.pos[:, m] - (c - 0.5 * L)[:, None]
             rel -= np.floor(rel * (1.0 / L)) * L
@@ -149,7 +152,6 @@ def splat(a: np.ndarray, b: np.ndarray, radius: np.ndarray, area: np.ndarray, ra
     """
     H, W = depth.shape
     n = len(radius)
-    S = np.zeros((4, H * W), np.float64)
     kmax = np.zeros(n)
     if n == 0:
         return np.zeros((H, W, 3), np.float32), np.zeros((H, W), np.float32), kmax
@@ -200,20 +202,26 @@ def splat(a: np.ndarray, b: np.ndarray, radius: np.ndarray, area: np.ndarray, ra
             k = k * (1 + rimf * big * q2 * q2)
         k /= np.maximum(k.sum(axis=(1, 2), keepdims=True), np.float32(1e-12))
         kmax[sel] = k.max(axis=(1, 2))
-        inb = (px >= 0) & (px < W) & (py >= 0) & (py < H)
-        flat = np.where(inb, py * W + px, 0)
-        vis = inb & (z[sel, None, None] < far[flat])
+        # Rows and columns clipped separately (small arrays), combined by broadcasting.
+        inb = ((py >= 0) & (py < H)) & ((px >= 0) & (px < W))
+        flat = np.clip(py, 0, H - 1) * W + np.clip(px, 0, W - 1)
+        # Only the pixels the kernel reaches (most of a small stamp is zero; adding zeros
+        # changes no sum), in front of the scene.
+        vis = inb & (z[sel, None, None] < far[flat]) & (k > 0)
         ka = k * area[sel, None, None]
-        owner = np.broadcast_to(np.arange(len(sel))[:, None, None], ka.shape)[vis]
-        kav = ka[vis]
-        idx_all.append(flat[vis])
+        at = np.flatnonzero(vis)
+        owner = at // (s * s)
+        kav = ka.reshape(-1)[at]
+        idx_all.append(flat.reshape(-1)[at])
         a_all.append(kav)
-        w_all.append(radiance[sel].astype(np.float32)[owner] * kav[:, None])
+        rad = radiance[sel].astype(np.float32).T
+        w_all.append([rad[ch][owner] * kav for ch in range(3)])
+    S = np.zeros((H * W, 3), np.float32)
+    A = np.zeros(H * W, np.float32)
     if idx_all:
+        # Sums in float64 (bincount's), stored as float32.
         idx = np.concatenate(idx_all)
-        alpha = np.concatenate(a_all)
-        wrad = np.concatenate(w_all)
         for ch in range(3):
-            S[ch] = np.bincount(idx, wrad[:, ch], minlength=H * W)
-        S[3] = np.bincount(idx, alpha, minlength=H * W)
-    return (S[:3].T.reshape(H, W, 3).astype(np.float32), S[3].reshape(H, W).astype(np.float32), kmax)
+            S[:, ch] = np.bincount(idx, np.concatenate([w[ch] for w in w_all]), minlength=H * W)
+        A[:] = np.bincount(idx, np.concatenate(a_all), minlength=H * W)
+    return S.reshape(H, W, 3), A.reshape(H, W), kmax
