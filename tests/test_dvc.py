@@ -4,7 +4,8 @@ One stage per phase, each running Snakemake for that phase only: `dvc repro` run
 second runs none, a training setting reruns training and what follows it; `dvc push` to a
 folder remote and `dvc pull` in a fresh clone restore everything, so that nothing runs again
 there (no .snakemake/ metadata, checkout mtimes in any order), and an enhancement setting
-reruns enhancement, metrics and the report only.
+reruns enhancement, metrics and the report only (slow: about 3 minutes on 2 cores). A fast
+check that the stages' rules cover the whole pipeline runs without the slow mark.
 """
 
 from __future__ import annotations
@@ -20,9 +21,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from workflow_util import REPO, copy_workflow, write_config
-
-pytestmark = pytest.mark.slow
+from workflow_util import REPO, copy_workflow, planned_jobs, snakemake, write_config
 
 BIN = Path(sys.executable).parent
 PHASES = ["simulate", "clips", "masks", "dataset", "train", "enhance", "metrics", "report"]
@@ -64,6 +63,41 @@ CONFIG = {
 ENV = {**os.environ, "PATH": f"{BIN}{os.pathsep}{os.environ.get('PATH', '')}",
        "GIT_AUTHOR_NAME": "test", "GIT_AUTHOR_EMAIL": "test@example.org",
        "GIT_COMMITTER_NAME": "test", "GIT_COMMITTER_EMAIL": "test@example.org"}
+
+
+def stages() -> dict[str, dict]:
+    return yaml.safe_load((REPO / "dvc.yaml").read_text())["stages"]
+
+
+def allowed_rules(cmd: str) -> list[str]:
+    return cmd.split("--allowed-rules", 1)[1].split()
+
+
+def test_the_phases_cover_the_pipeline_and_their_code_exists(tmp_path):
+    """Fast: every stage runs its own phase target, and together the stages' rules plan exactly
+    the jobs of `snakemake results/report.html` (a rule missing from dvc.yaml fails here)."""
+    assert list(stages()) == PHASES
+    outs = {next(iter(o)) if isinstance(o, dict) else o for s in stages().values()
+            for key in ("outs", "metrics", "plots") for o in s.get(key, [])}
+    rules = []
+    for name, stage in stages().items():
+        assert stage["cmd"].startswith(f"snakemake phase_{name} --allowed-rules ")
+        assert f"phase_{name}" in allowed_rules(stage["cmd"])
+        rules += allowed_rules(stage["cmd"])
+        for dep in stage["deps"]:
+            assert (REPO / dep).exists() or any(dep == o or dep.startswith(o + "/") or o.startswith(dep + "/")
+                                                 for o in outs), f"{name}: dep {dep} is neither code nor an out"
+    work = copy_workflow(tmp_path / "repo")  # the embedded default
+    whole = planned_jobs(work)
+    r = snakemake(work, "-n", *(f"phase_{p}" for p in PHASES), "--allowed-rules", *rules)
+    lines = (r.stdout + r.stderr).splitlines()
+    by_phase = {}
+    for line in lines[lines.index("Job stats:") + 3:]:
+        parts = line.split()
+        if len(parts) != 2 or parts[0] == "total":
+            break
+        by_phase[parts[0]] = int(parts[1])
+    assert {k: v for k, v in by_phase.items() if not k.startswith("phase_") and k != "dvc_views"} == whole
 
 
 def run(cwd: Path, *args: str, timeout: int = 900) -> str:
@@ -110,6 +144,7 @@ def project(tmp_path_factory) -> Path:
     return work
 
 
+@pytest.mark.slow
 def test_repro_runs_every_phase_then_nothing(project):
     assert repro(project) == PHASES
     for out in ["resources/demo/evalrec/video.mkv", "results/clips/eval/ev.mkv", "results/masks/ha/masks.npy",
@@ -121,6 +156,7 @@ def test_repro_runs_every_phase_then_nothing(project):
     assert "up to date" in dvc(project, "status")
 
 
+@pytest.mark.slow
 def test_metrics_and_plots_are_declared(project):
     metrics = json.loads(dvc(project, "metrics", "show", "--json"))[""]["data"]
     figures = metrics["results/dvc/metrics.json"]["data"]
@@ -136,6 +172,7 @@ def test_metrics_and_plots_are_declared(project):
     assert len(plots["results/train/log.csv"][0]["content"]["data"]["values"]) == 2  # two steps
 
 
+@pytest.mark.slow
 def test_a_training_setting_reruns_training_and_what_follows(project):
     edit_config(project, lambda c: c["train"].update(batch_size=2))
     assert repro(project) == ["train", "enhance", "metrics", "report"]
@@ -143,6 +180,7 @@ def test_a_training_setting_reruns_training_and_what_follows(project):
     assert repro(project) == []
 
 
+@pytest.mark.slow
 def test_push_then_pull_in_a_fresh_clone_runs_nothing_upstream(project, tmp_path):
     dvc(project, "remote", "add", "-d", "folder", str(tmp_path / "remote"))
     commit(project, "a folder remote")
