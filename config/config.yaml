@@ -16,14 +16,14 @@ simulate:
   recordings:
     survey_lowsnow:          # clean reference footage: a long survey along the pipeline, little snow
       path: survey
-      duration_s: 48
+      duration_s: 45         # exactly what clean_clips survey_a/b/c cut (0-45 s): no unused frames
       start_x_m: 0
       path_seed: 1
       depth_every: 50
       snow: {density_per_m3: 40, seed: 11}
     hover_heavysnow:         # the snow-mask source: static camera, heavy snow drifting in a current
       path: hover
-      duration_s: 24
+      duration_s: 20         # exactly what snow_clips hover_a cuts (0-20 s)
       start_x_m: 21
       depth_every: 0
       camera: {altitude_m: 1.5, heading_deg: 25, pitch_deg: 40}

@@ -173,15 +173,25 @@ class Recording:
             if foot_max * size / 2.0 - 0.75 <= 0:
                 continue  # finer than any pixel here can show
             fade = np.clip(inv_foot * np.float32(size / 2.0) - np.float32(0.75), 0, 1)
-            ns = self.detail.sample(tex_u, tex_v, size, 40 + oc)
-            D += (np.float32(wgt) * norm * fade) * ns
+            # Where an octave is faded out it adds nothing (D + 0, gain * 1, white + 0): a fine
+            # octave that only the near pixels show is sampled at those pixels alone.
+            live = np.flatnonzero(fade.reshape(-1) > 0)
+            if live.size == 0:
+                continue
+            if live.size > 0.6 * fade.size:
+                live = slice(None)
+            fl = fade.reshape(-1)[live]
+            ns = self.detail.sample(tex_u.reshape(-1)[live], tex_v.reshape(-1)[live], size, 40 + oc)
+            D.reshape(-1)[live] += (np.float32(wgt) * norm * fl) * ns
             if size in SPECKS_M:
-                w = fade * speck
+                w = fl * speck.reshape(-1)[live]
                 bright = np.clip(ns * np.float32(1.25) - np.float32(2.0), 0, 1) * w
                 dark = np.clip(ns * np.float32(-1.25) - np.float32(2.2), 0, 1) * w
                 g = np.float32(1) - np.float32(0.6) * dark - bright
-                gain = g if gain is None else gain * g
-                white = bright if white is None else white + bright
+                if gain is None:
+                    gain, white = np.ones_like(depth), np.zeros_like(depth)
+                gain.reshape(-1)[live] *= g
+                white.reshape(-1)[live] += bright
         gain = np.exp(amp * D) if gain is None else gain * np.exp(amp * D)
         albedo = albedo * gain[..., None]
         if white is not None:
@@ -199,7 +209,9 @@ class Recording:
         return L
 
     def _cylinder_table(self):
-        """Per-cylinder arrays (axis point, direction, radius, frame vectors, kind), cached."""
+        """Per-cylinder float32 columns (axis point, direction, frame vectors: (n,) arrays of
+        x, y, z each), radius, kind; cached. The pixels' points are float32 world
+        coordinates, so float32 loses nothing here."""
         if getattr(self, "_cyl_tab", None) is None:
             cyls = self.tile.cylinders
             a = np.array([c.a for c in cyls], np.float64).reshape(-1, 3)
@@ -207,9 +219,10 @@ class Recording:
             e1 = np.array([np.cross(c.u, [0.0, 0.0, 1.0] if abs(c.u[2]) < 0.9 else [1.0, 0.0, 0.0]) for c in cyls])
             e1 = e1.reshape(-1, 3) / np.maximum(np.linalg.norm(e1.reshape(-1, 3), axis=1, keepdims=True), 1e-12)
             e2 = np.cross(u, e1)
-            r = np.array([c.radius for c in cyls], np.float64)
+            cols = tuple(tuple(np.ascontiguousarray(v[:, i], np.float32) for i in range(3)) for v in (a, u, e1, e2))
+            r = np.array([c.radius for c in cyls], np.float32)
             pipe = np.array([c.kind == "pipe" for c in cyls], bool)
-            self._cyl_tab = (a, u, e1, e2, r, pipe)
+            self._cyl_tab = cols + (r, pipe)
         return self._cyl_tab
 
     def _pipe_tex(self):
@@ -225,12 +238,16 @@ class Recording:
         n = self.scene.noise
         a, u, e1, e2, r, pipe = self._cylinder_table()
         idx = np.flatnonzero(cyl)
-        w = which.ravel()[idx].astype(np.int64)
-        p = np.stack([P[0].ravel()[idx], P[1].ravel()[idx], P[2].ravel()[idx]], 1).astype(np.float64)
-        ax = axial.ravel()[idx].astype(np.float64)
-        radial = p - a[w] - ax[:, None] * u[w]
-        nn = radial / np.maximum(np.linalg.norm(radial, axis=1, keepdims=True), 1e-12)
-        arc = (np.arctan2(np.einsum("ij,ij->i", nn, e2[w]), np.einsum("ij,ij->i", nn, e1[w])) * r[w]).astype(np.float32)
+        w = which.ravel()[idx].astype(np.intp)
+        p = [P[i].ravel()[idx] for i in range(3)]
+        ax = axial.ravel()[idx]
+        # Unit normals: the point minus its foot on the axis (component planes, float32).
+        radial = [p[i] - a[i][w] - ax * u[i][w] for i in range(3)]
+        inv = 1 / np.sqrt(np.maximum(radial[0] * radial[0] + radial[1] * radial[1] + radial[2] * radial[2],
+                                     np.float32(1e-24)))
+        nn = [c * inv for c in radial]
+        arc = np.arctan2(nn[0] * e2[0][w] + nn[1] * e2[1][w] + nn[2] * e2[2][w],
+                         nn[0] * e1[0][w] + nn[1] * e1[1][w] + nn[2] * e1[2][w]) * r[w]
         col = np.empty((len(idx), 3), np.float32)
         tu = np.empty(len(idx), np.float32)
         tv = np.empty(len(idx), np.float32)
@@ -240,7 +257,7 @@ class Recording:
         if k.size:
             # The pipeline's coating, baked once per recording in (along, arc) coordinates.
             tex, tx0, tarc0, tres = self._pipe_tex()
-            along = p[k, 0].astype(np.float32)
+            along = p[0][k]
             gx = (along - np.float32(tx0)) * np.float32(1 / tres)
             gy = (arc[k] - np.float32(tarc0)) * np.float32(1 / tres)
             t = raycast._remap(tex, gx, gy)
@@ -250,7 +267,7 @@ class Recording:
         if k.size:
             # Marine growth on steel: white anemones, orange soft coral, brown mussel patches.
             uu = arc[k] + w[k].astype(np.float32) * 17.0
-            vv = ax[k].astype(np.float32)
+            vv = ax[k]
             base = STEEL * (1 + 0.2 * n.fbm(uu, vv, 0.4, 2, first_octave=60))[:, None]
             g1 = _smoothstep(0.2, 0.6, n.fbm(uu, vv, 0.25, 3, first_octave=62))[:, None]
             g2 = _smoothstep(0.5, 0.9, n.fbm(uu, vv, 0.15, 2, first_octave=65))[:, None]
@@ -262,7 +279,9 @@ class Recording:
         sf = surf.reshape(-1, 4)   # views: remap's outputs are contiguous
         sf[idx, :3] = col
         sf[idx, 3] = am
-        geom.reshape(-1, 4)[idx, :3] = nn
+        g = geom.reshape(-1, 4)
+        for i in range(3):
+            g[idx, i] = nn[i]
         speck.reshape(-1)[idx] = np.where(is_pipe, np.float32(0.1), np.float32(0.0))
         tex_u.reshape(-1)[idx] = tu
         tex_v.reshape(-1)[idx] = tv

@@ -21,6 +21,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .noise import gaussian_field
+
 # Stamp sizes (pixels, odd): each particle is drawn in the smallest that holds its footprint.
 STAMPS = (5, 7, 11, 19, 35, 67, 131, 259, 515)
 
@@ -111,7 +113,7 @@ class Particles:
         a = np.float32(np.exp(-dt / self.tau))
         v_old = self.vel
         self.vel = a * v_old + (self.sigma * np.float32(np.sqrt(1 - a * a))) \
-            * self.rng.standard_normal((3, self.n), dtype=np.float32)
+            * gaussian_field(self.rng, (3, self.n))
         mean_v = np.float32(0.5 * dt) * (v_old + self.vel)
         for i in range(3):
             self.pos[i] += self.drift[i] * dt + mean_v[i]
