@@ -137,3 +137,60 @@ def test_cli_registers_train():
 
     args = cli.build_parser().parse_args(["train", "--dataset", "s.json", "--out", "o", "--steps", "5", "--resume"])
     assert args.command == "train" and args.steps == 5 and args.resume and args.func.__module__ == "marinesnow.train"
+
+
+# One DDP rank: trains with the loop as torchrun starts it (RANK, WORLD_SIZE, LOCAL_RANK, the
+# rendezvous in the environment), then leaves its own weights beside the run's files.
+DDP_RANK = """
+import sys
+import torch
+import torch.distributed as dist
+sys.path.insert(0, {tests!r})
+import marinesnow.train as T
+from test_train import SnowPairs, config
+
+made = []
+class Recorded(T.BVIMamba):
+    def __init__(self, *a, **k):
+        super().__init__(*a, **k)
+        made.append(self)
+
+T.BVIMamba = Recorded
+out = sys.argv[1]
+T.train(SnowPairs(8), SnowPairs(2, seed=1), out, config(**{cfg!r}), progress=False)
+torch.save(made[0].state_dict(), f"{{out}}/rank{{dist.get_rank()}}.pt")
+dist.destroy_process_group()
+"""
+
+
+def test_ddp_on_two_cpu_processes_matches_one_process_with_the_global_batch(tmp_path):
+    # train.gpus > 1 runs the loop under torchrun with DDP; with device cpu that is gloo, so
+    # the same code path runs here: 2 ranks × batch 1 must follow 1 process × batch 2 (the
+    # same pairs per step: rank r takes its slice of each global batch), with identical
+    # weights on both ranks after every all-reduced step.
+    import subprocess
+    import sys
+
+    steps = dict(steps=4, val_every=2, checkpoint_every=2, device="cpu")
+    script = tmp_path / "rank.py"
+    script.write_text(DDP_RANK.format(tests=os.path.dirname(__file__), cfg=dict(batch_size=1, gpus=2, **steps)))
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    run = subprocess.run([sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node=2",
+                          str(script), str(tmp_path / "ddp")], env=env, capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr[-3000:]
+    single = train(SnowPairs(8), SnowPairs(2, seed=1), tmp_path / "one", config(batch_size=2, **steps),
+                   progress=False)
+
+    w0, w1 = (torch.load(tmp_path / "ddp" / f"rank{r}.pt", weights_only=True) for r in (0, 1))
+    assert all(torch.equal(w0[k], w1[k]) for k in w0), "the ranks drifted apart"
+    ddp = load_model(tmp_path / "ddp" / "model.pt").state_dict()
+    assert all(torch.equal(ddp[k], w0[k]) for k in w0)  # rank 0 wrote the model
+    one = load_model(tmp_path / "one" / "model.pt").state_dict()
+    worst = max(float((ddp[k] - one[k]).abs().max()) for k in one)
+    assert worst <= 1e-5, worst  # summation order only: 6e-7 measured (lr 1e-3, 4 Adam steps)
+    a, b = read_log(tmp_path / "ddp" / "log.csv"), read_log(tmp_path / "one" / "log.csv")
+    assert [r["step"] for r in a] == [r["step"] for r in b] == [1, 2, 3, 4]
+    assert [r["loss"] for r in a] == pytest.approx([r["loss"] for r in b], rel=1e-5)
+    assert [r["val_psnr"] for r in a] == pytest.approx([r["val_psnr"] for r in b], abs=1e-3)
+    assert [s for s, _ in checkpoints(tmp_path / "ddp" / "checkpoints")] == [2, 4]
+    assert model_meta(tmp_path / "ddp" / "model.pt")["processes"] == 2 and single["processes"] == 1

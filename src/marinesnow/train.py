@@ -146,16 +146,24 @@ def _resolve_device(cfg: TrainConfig, local_rank: int) -> torch.device:
     return dev
 
 
-def _distributed() -> tuple[int, int, int]:
-    """``(rank, world_size, local_rank)``; starts the process group under torchrun."""
+def _distributed(cfg: TrainConfig) -> tuple[int, int, torch.device]:
+    """``(rank, world_size, device)``; under torchrun, starts the process group.
+
+    One process per GPU (``cuda:LOCAL_RANK``, NCCL), or, with ``device: cpu``, several CPU
+    processes (gloo): the same DDP code path, which is how the tests check it without a GPU.
+    """
     world = int(os.environ.get("WORLD_SIZE", "1"))
+    local_rank = int(os.environ.get("LOCAL_RANK", "0")) if world > 1 else 0
+    device = _resolve_device(cfg, local_rank)
     if world <= 1:
-        return 0, 1, 0
+        return 0, 1, device
     import torch.distributed as dist
 
+    if device.type == "cuda":
+        torch.cuda.set_device(device)
     if not dist.is_initialized():
-        dist.init_process_group(backend="nccl" if torch.cuda.is_available() else "gloo")
-    return dist.get_rank(), world, int(os.environ.get("LOCAL_RANK", "0"))
+        dist.init_process_group(backend="nccl" if device.type == "cuda" else "gloo")
+    return dist.get_rank(), world, device
 
 
 def _rng_state() -> dict:
@@ -269,8 +277,7 @@ def train(train_ds, val_ds, out_dir: str | os.PathLike, cfg: TrainConfig, *, val
     out = Path(out_dir)
     ckdir = out / "checkpoints"
     out.mkdir(parents=True, exist_ok=True)
-    rank, world, local_rank = _distributed()
-    device = _resolve_device(cfg, local_rank)
+    rank, world, device = _distributed(cfg)
     if cfg.threads:
         torch.set_num_threads(int(cfg.threads))
     fingerprint = cfg.fingerprint(data_id)
@@ -287,6 +294,8 @@ def train(train_ds, val_ds, out_dir: str | os.PathLike, cfg: TrainConfig, *, val
                 state = None
         elif resume is True:
             raise UserError(ckdir, "has no checkpoint to resume from")
+    if world > 1:
+        torch.distributed.barrier()  # every rank has read its checkpoint before rank 0 clears stale ones
     if state is None and rank == 0:
         for _, p in checkpoints(ckdir):
             p.unlink()
