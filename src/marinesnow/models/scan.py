@@ -22,13 +22,17 @@ Back ends (:func:`selective_scan` ``backend=``):
   gradients. Slow; the ground truth of the tests.
 * ``chunked`` — pure PyTorch, any device. The sequence is cut into chunks of ``chunk``
   positions; the chunks are scanned side by side (one vectorised step per position of a
-  chunk, over all chunks at once), the state entering each chunk comes from a short
-  sequential pass over the chunk ends, and the gradients come from the reverse recurrence
-  run the same way (a hand-written backward; states are recomputed, not stored between
-  forward and backward). Numerically safe at every chunk size: it only ever multiplies by
-  decays ``exp(Δ A) ≤ 1`` and products of them, never by ``exp(-ΣΔA)`` or a division by a
-  cumulative product, which is what overflows (inf, then NaN) in the log-space
-  ``exp(S_t) · cumsum(exp(-S_s) …)`` formulation once a chunk decays by more than e^88.
+  chunk, over all chunks at once, the chunks on the innermost, contiguous axis), the state
+  entering each chunk comes from a short sequential pass over the chunk ends, and the
+  gradients come from the reverse recurrence run the same way (a hand-written backward;
+  the forward keeps only the chunk entries, the backward recomputes the other states a
+  segment of positions at a time, in cache). Numerically safe at every chunk size: it only
+  ever multiplies by decays ``exp(Δ A) ≤ 1`` and products of them, never by ``exp(-ΣΔA)`` or
+  a division by a cumulative product, which is what overflows (inf, then NaN) in the
+  log-space ``exp(S_t) · cumsum(exp(-S_s) …)`` formulation once a chunk decays by more than
+  e^88. (Not the SSD / Mamba-2 form, a T×T matrix per chunk: that needs one decay per
+  channel, and S6's ``A`` is ``(d, n)``, so it would cost T times the work of the
+  recurrence per state element.)
 * ``mamba_ssm`` — mamba_ssm's fused CUDA kernel, when it is importable and the tensors are
   on a GPU.
 * ``auto`` — ``mamba_ssm`` where it can run, else ``chunked``.
@@ -64,7 +68,7 @@ def selective_scan(u, delta, A, B, C, D=None, z=None, delta_bias=None, delta_sof
                    return_last_state=False, *, backend: str = "auto", chunk: int | None = None):
     """The selective scan (see the module docstring for the shapes and the back ends).
 
-    ``chunk``: positions per chunk for the ``chunked`` back end (default: about √L).
+    ``chunk``: positions per chunk for the ``chunked`` back end (default: :func:`default_chunk`).
     """
     if backend == "auto":
         backend = "mamba_ssm" if u.is_cuda and _mamba_ssm_fn() is not None else "chunked"
@@ -149,9 +153,10 @@ def default_chunk(L: int, state: int = 1) -> int:
     """Positions per chunk for a scan of length ``L`` whose state has ``state = b·d·n`` elements.
 
     Every vectorised step works on ``nc · state`` elements (``nc = ⌈L / T⌉`` chunks, the
-    innermost, contiguous axis). Per step the Python cost is fixed, the arithmetic grows with
-    ``nc``; a slice of ``nc · state`` around 0.25–1 MB (64–256 K floats) keeps it in L2 with
-    few enough steps (measured on the bench's shape: T = 128 at L = 128², state 2048).
+    innermost, contiguous axis). Per step the Python cost is fixed and the arithmetic grows
+    with ``nc``; a slice of at most 128 K floats (512 KB) keeps a step's few tensors in L2.
+    Measured on the bench's shape (L = 128², state 2048, 1 thread, side by side): T = 256
+    (nc 64) is best, T = 512 a few % slower, T = 128 (1 MB slices) about 15 % slower.
     """
     L, state = max(int(L), 1), max(int(state), 1)
     nc = max(1, min(L, _SLICE_ELEMENTS // state, int(math.isqrt(L))))
@@ -289,11 +294,11 @@ class _ChunkedScan(torch.autograd.Function):
             ys.addcmul_(st.u0, D.float().reshape(*st.shape[1:3], 1))
         y = lay.from_steps(ys).reshape(b, d, L)
         out = y if z is None else y * F.silu(z.float())
-        # kept for the backward: the operands in chunk layout (the size of the inputs; Δ after
-        # the softplus, whose derivative σ = 1 − exp(−softplus) it gives back), the chunk
-        # entries (1/T of the states) and, when gated, y before the gate; every other state
-        # is recomputed
-        ctx.save_for_backward(st.dt0, st.u0, A, st.B0, st.C0, D, z, h0, y if z is not None else None)
+        # kept for the backward: Δ, B and C in chunk layout (in place of the inputs they are made
+        # of; Δ after the softplus, whose derivative σ = 1 − exp(−softplus) it gives back), u
+        # itself (usually alive anyway: a view of what the caller keeps), the chunk entries
+        # (1/T of the states) and, when gated, y before the gate; every other state is recomputed
+        ctx.save_for_backward(st.dt0, u, A, st.B0, st.C0, D, z, h0, y if z is not None else None)
         ctx.lay, ctx.softplus = lay, softplus
         # the inputs' dtypes and ranks, for the gradients
         ctx.like = [None if x is None else (x.dtype, x.dim()) for x in (u, delta, A, B, C, D, z, delta_bias)]
@@ -302,10 +307,12 @@ class _ChunkedScan(torch.autograd.Function):
 
     @staticmethod
     def backward(ctx, dout, _dlast):
-        dt0, u0, A, B0, C0, D, z, h0, y = ctx.saved_tensors
+        dt0, u, A, B0, C0, D, z, h0, y = ctx.saved_tensors
         lay, softplus, like = ctx.lay, ctx.softplus, ctx.like
+        _, b, g, k, nc = dt0.shape
+        u0 = lay.to_steps(u.float().reshape(b, g, k, lay.L))
         st = _Steps(lay, dt0, u0, A, B0, C0)
-        T, (b, g, k, n, nc) = lay.T, st.shape
+        T, n = lay.T, st.shape[3]
         d, L = g * k, lay.L
 
         dout = dout.float()
