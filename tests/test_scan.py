@@ -66,6 +66,29 @@ def test_chunked_equals_reference_outputs_and_gradients(b, d, L, n, g, chunk, se
         assert rel(x, y) <= 1e-5, name
 
 
+@pytest.mark.parametrize("L,chunk", [(300, 37), (2000, None)])
+def test_chunked_equals_reference_at_longer_lengths(L, chunk):
+    # many chunks, a padded last one, and backward segments that do not divide the chunk
+    ops = operands(torch.Generator().manual_seed(L), 2, 4, L, 6, 2)
+    ref, ref_g = run(selective_scan_reference, ops)
+    out, out_g = run(selective_scan_chunked, ops, chunk=chunk)
+    assert rel(out, ref) <= 1e-5
+    for name, x, y in zip([k for k, v in ops.items() if v is not None], out_g, ref_g):
+        assert rel(x, y) <= 1e-5, name
+
+
+def test_default_chunk_keeps_a_step_in_cache_with_enough_chunks():
+    from marinesnow.models import scan
+
+    for L, state in [(16384, 2048), (4096, 4096), (1024, 8192), (256, 16384), (20, 64), (5, 1), (1, 1)]:
+        T = default_chunk(L, state)
+        nc = -(-L // T)
+        assert 1 <= T <= L and nc * T >= L
+        assert T <= -(-L // min(L, scan._MIN_CHUNKS))  # no longer than 16 chunks would make them
+        assert nc * state <= max(scan._SLICE_ELEMENTS, min(L, scan._MIN_CHUNKS) * state)
+    assert default_chunk(16384, 2048) == 256  # the bench's shape: the measured best
+
+
 def test_last_state_matches():
     ops = operands(torch.Generator().manual_seed(3), 2, 4, 29, 5, 2)
     with torch.no_grad():
