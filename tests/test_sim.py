@@ -21,7 +21,8 @@ from marinesnow.errors import UserError
 from marinesnow.sim import DEFAULTS, Recording, resolve_spec, simulate_recording
 from marinesnow.sim import raycast
 from marinesnow.sim.camera import read_tum
-from marinesnow.sim.snow import Particles, footprint_radius, power_law_cdf, sample_diameters, splat
+from marinesnow.sim.noise import gaussian_field, normal_table
+from marinesnow.sim.snow import STAMPS, Particles, footprint_radius, power_law_cdf, sample_diameters, splat
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -224,6 +225,100 @@ def test_particle_image_conserves_energy_and_blurs_with_defocus():
     wall = np.full((H, W), 0.5, np.float32)
     S2, A2, _ = splat(a, b, radius, area, rad, zs, wall)
     assert A2.sum() == pytest.approx(area[0], rel=1e-4)  # only the particle at 0.3 m is in front
+
+
+def reference_splat(a, b, radius, area, radiance, z, depth, rim):
+    """Slow obvious splatting: one particle at a time, float64, every pixel of its stamp."""
+    H, W = depth.shape
+    S = np.zeros((H, W, 3))
+    A = np.zeros((H, W))
+    kmax = np.zeros(len(radius))
+    for i in range(len(radius)):
+        r = np.sqrt(np.float32(radius[i]) ** 2 + np.float32(0.25))
+        seg = (b[i] - a[i]).astype(np.float32)
+        soft = 0.6 + 0.45 * r
+        size = 2 * np.ceil(r + 0.5 * soft + 0.5 * np.hypot(*seg) + 1.0) + 1
+        if size > STAMPS[-1]:
+            continue
+        s = next(s for s in STAMPS if s >= size)
+        cx, cy = np.floor(0.5 * (a[i] + b[i]).astype(np.float32)).astype(int)
+        ys, xs = np.mgrid[cy - s // 2:cy + s // 2 + 1, cx - s // 2:cx + s // 2 + 1]
+        q = np.stack([xs - a[i][0], ys - a[i][1]], -1)
+        tt = np.clip((q @ seg) / max(seg @ seg, 1e-12), 0, 1)
+        dist = np.linalg.norm(q - tt[..., None] * seg, axis=-1)
+        k = np.clip((r - dist) / soft + 0.5, 0, 1)
+        if r > 2.0:  # the rim of a defocused disc
+            k = k * (1 + rim * np.clip((r - 2.0) / 4.0, 0, 1) * np.clip(dist / r, 0, 1) ** 4)
+        k /= max(k.sum(), 1e-12)
+        kmax[i] = k.max()
+        for (y, x), kv in np.ndenumerate(k):
+            py, px = ys[y, x], xs[y, x]
+            if 0 <= py < H and 0 <= px < W and (depth[py, px] == 0 or z[i] < depth[py, px]):
+                A[py, px] += kv * area[i]
+                S[py, px] += kv * area[i] * radiance[i]
+    return S, A, kmax
+
+
+def test_splat_matches_the_slow_reference():
+    rng = np.random.default_rng(5)
+    H, W, n = 48, 64, 60
+    a = rng.uniform([-10, -10], [W + 10, H + 10], (n, 2))
+    b = a + rng.normal(0, 2, (n, 2))
+    radius = np.exp(rng.uniform(np.log(0.2), np.log(9.0), n))  # a few of each stamp size
+    area = rng.uniform(0.01, 3.0, n)
+    rad = rng.uniform(0, 2, (n, 3))
+    z = rng.uniform(0.2, 4.0, n)
+    depth = np.where(rng.uniform(size=(H, W)) < 0.3, 0, rng.uniform(0.5, 3.0, (H, W))).astype(np.float32)
+    S, A, kmax = splat(a, b, radius, area, rad, z, depth, rim=0.15)
+    Sr, Ar, kr = reference_splat(a, b, radius, area, rad, z, depth, rim=0.15)
+    assert A.sum() > 10 and (A > 0).sum() > 500  # discs of every size, on screen and off it
+    # float32 kernels against float64: they differ only at the discs' edges, by ~1e-7 of a disc
+    assert np.allclose(S, Sr, rtol=1e-4, atol=1e-5) and np.allclose(A, Ar, rtol=1e-4, atol=1e-5)
+    assert np.allclose(kmax, kr, rtol=1e-4, atol=1e-7)
+
+
+def test_gaussian_field_is_standard_normal_and_reproducible():
+    q = normal_table()
+    assert q.dtype == np.float32 and np.all(np.diff(q) > 0)
+    assert abs(float(np.mean(q.astype(np.float64) ** 2)) - 1) < 1e-6 and abs(float(q.mean())) < 1e-6
+    z = gaussian_field(np.random.default_rng(3), (300, 400, 3))
+    assert z.shape == (300, 400, 3) and z.dtype == np.float32
+    assert np.array_equal(z, gaussian_field(np.random.default_rng(3), (300, 400, 3)))
+    assert not np.array_equal(z, gaussian_field(np.random.default_rng(4), (300, 400, 3)))
+    # against the exact normal: moments, quantiles (Kolmogorov distance), no correlation
+    zf = z.ravel().astype(np.float64)
+    assert abs(zf.mean()) < 0.005 and abs(zf.std() - 1) < 0.005
+    from statistics import NormalDist
+    xs = np.linspace(-3, 3, 61)
+    emp = np.searchsorted(np.sort(zf), xs) / zf.size
+    assert np.abs(emp - np.array([NormalDist().cdf(x) for x in xs])).max() < 0.003
+    assert abs(np.corrcoef(z[:, :-1].ravel(), z[:, 1:].ravel())[0, 1]) < 0.01
+    assert abs(np.corrcoef(z[..., 0].ravel(), z[..., 1].ravel())[0, 1]) < 0.01
+
+
+def test_fast_ray_kernels_match_their_obvious_versions():
+    rng = np.random.default_rng(7)
+    for n in (1, 4096, 2 * raycast.REMAP_COLS + 123, 40_000):
+        a = rng.standard_normal(n).astype(np.float32)
+        b = rng.standard_normal(n).astype(np.float32)
+        b[::7] = np.inf
+        cond = rng.uniform(size=n) < 0.4
+        assert np.array_equal(raycast._sel(raycast._mask(cond), a, b), np.where(cond, a, b))
+        neg = rng.uniform(size=(9, n)) < 0.15
+        assert np.array_equal(raycast._leading(neg), np.where(neg.any(0), np.argmax(neg, 0), 9))
+    # bilinear lookups of long and 1-D maps (blocks of REMAP_COLS and a short rest) agree with
+    # one lookup per point, for one and several channels
+    for src in (rng.standard_normal((50, 70)).astype(np.float32), rng.standard_normal((50, 70, 4)).astype(np.float32)):
+        for shape in ((2 * raycast.REMAP_COLS + 123,), (3, 11_000), (5, 7)):
+            gx = rng.uniform(-2, 72, shape).astype(np.float32)
+            gy = rng.uniform(-2, 52, shape).astype(np.float32)
+            got = raycast._remap(src, gx, gy)
+            assert got.shape == shape + src.shape[2:]
+            pick = rng.choice(gx.size, min(300, gx.size), replace=False)
+            for i in pick:
+                x, y = gx.reshape(-1)[i:i + 1, None], gy.reshape(-1)[i:i + 1, None]
+                one = cv2.remap(src, x, y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+                assert np.array_equal(got.reshape((-1,) + src.shape[2:])[i], one.reshape(src.shape[2:]))
 
 
 def test_near_particles_are_larger_and_brighter():

@@ -61,6 +61,10 @@ class Recording:
         self.vignette = self.water.vignette()
         self.gain = self._auto_gain() * float(spec["sensor"]["exposure"])
         self.wb = np.asarray(spec["sensor"]["white_balance"], np.float32)
+        # The vignetting and the white balance as full (H, W, 3) arrays: numpy multiplies
+        # those many times faster than it broadcasts a length-1 or length-3 last axis.
+        self.vignette3 = np.ascontiguousarray(np.broadcast_to(self.vignette, (H, W, 3)))
+        self.wb3 = np.ascontiguousarray(np.broadcast_to(self.wb, (H, W, 3)))
         self.flicker = self._flicker()
         self.optics = dict(spec["optics"])
         self.optics["psf_px"] = spec["optics"]["psf_mrad"] * 1e-3 * self.intr.fx
@@ -193,18 +197,26 @@ class Recording:
                 gain.reshape(-1)[live] *= g
                 white.reshape(-1)[live] += bright
         gain = np.exp(amp * D) if gain is None else gain * np.exp(amp * D)
-        albedo = albedo * gain[..., None]
-        if white is not None:
-            albedo += (np.float32(0.85) * white)[..., None]
+        white = None if white is None else np.float32(0.85) * white
 
-        # Lighting in the camera frame (the lamps ride on the vehicle).
+        # Lighting in the camera frame (the lamps ride on the vehicle), one colour channel at
+        # a time: numpy broadcasts a length-3 last axis against planes 20-70x slower than it
+        # multiplies planes.
         Pc = (depth * ru, depth * rv, depth)
         nc = tuple(Rf[0, i] * nx + Rf[1, i] * ny + Rf[2, i] * nz for i in range(3))
-        att = None
-        for f, dk in self.water.lamp_terms(Pc, nc):
-            term = f[..., None] * np.exp(-self.water.c * (dk + rng_m)[..., None])
-            att = term if att is None else att + term
-        L = albedo * att * (self.water.colour / np.float32(np.pi))
+        lamps = [(f, dk + rng_m) for f, dk in self.water.lamp_terms(Pc, nc)]
+        neg_c = -self.water.c
+        tint = self.water.colour / np.float32(np.pi)
+        L = np.empty(depth.shape + (3,), np.float32)
+        for ch in range(3):
+            att = None
+            for f, path in lamps:
+                term = f * np.exp(neg_c[ch] * path)
+                att = term if att is None else att + term
+            a = albedo[..., ch] * gain
+            if white is not None:
+                a += white
+            L[..., ch] = a * att * tint[ch]
         L[~hit] = 0
         return L
 
@@ -347,12 +359,15 @@ class Recording:
         return S, A, table
 
     # ------------------------------------------------------------------ camera
-    def develop(self, L: np.ndarray, k: int, noise_field: np.ndarray, vignette=None) -> np.ndarray:
+    def develop(self, L: np.ndarray, k: int, noise_field: np.ndarray, vignette=None, wb=None) -> np.ndarray:
         """Scene radiance (..., 3) -> uint8 display (vignetting, exposure, flicker, white
-        balance, tone curve, sensor noise from the given standard-normal field (..., 3))."""
+        balance, tone curve, sensor noise from the given standard-normal field (..., 3)).
+        ``vignette`` and ``wb``: those pixels' rows of ``vignette3`` and ``wb3`` (default:
+        the whole frame)."""
         s = self.spec["sensor"]
-        v = self.vignette if vignette is None else vignette
-        x = L * (v * np.float32(self.gain * self.flicker[k])) * self.wb
+        v = self.vignette3 if vignette is None else vignette
+        w = self.wb3 if wb is None else wb
+        x = L * (v * np.float32(self.gain * self.flicker[k])) * w
         y = tone(x, float(s["white"]))
         sigma = np.sqrt(np.float32(s["noise_shot"]) * y + np.float32(s["noise_read"] ** 2))
         y = y + sigma * noise_field
@@ -380,17 +395,19 @@ class Recording:
             step = max(1, STRIP_PIXELS // W)
             for r0 in range(0, H, step):
                 rows = slice(r0, min(r0 + step, H))
-                clean[rows] = self.develop(L_bg[rows], k, z[rows], self.vignette[rows])
+                clean[rows] = self.develop(L_bg[rows], k, z[rows], self.vignette3[rows], self.wb3[rows])
             # Composite only where the snow layer is (elsewhere the snowy frame is the clean one,
             # bit for bit, by construction).
             alpha = 1 - np.exp(-A)
             m = A > 0
             snowy = clean.copy()
             if m.any():
-                a = alpha[m][:, None]
-                Am = A[m][:, None]
-                L_snow = L_bg[m] * (1 - a) + S[m] * (a / Am)
-                snowy[m] = self.develop(L_snow, k, z[m], self.vignette[m])
+                at = np.flatnonzero(m)
+                a = alpha.reshape(-1)[at]
+                keep, mix = np.repeat(1 - a, 3), np.repeat(a / A.reshape(-1)[at], 3)  # per channel
+                L_snow = L_bg.reshape(-1, 3)[at] * keep.reshape(-1, 3) + S.reshape(-1, 3)[at] * mix.reshape(-1, 3)
+                snowy.reshape(-1, 3)[at] = self.develop(L_snow, k, z.reshape(-1, 3)[at], self.vignette3.reshape(-1, 3)[at],
+                                                        self.wb3.reshape(-1, 3)[at])
             parts = self._visible(tab, L_bg, depth, k, white, thr)
             yield FrameOut(k, float(self.times[k]), (R, c), clean, snowy, depth, alpha.astype(np.float32),
                            parts, int(len(tab["z"])))
