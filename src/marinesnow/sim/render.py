@@ -334,7 +334,11 @@ class Recording:
         sel = np.flatnonzero(on)
         a, b, radius, r_g, z, Pm, diam = a[sel], b[sel], radius[sel], r_g[sel], z[sel], Pm[sel], diam[sel]
         E = self.water.irradiance(Pm.astype(np.float32)).astype(np.float64)
-        rad = particles.albedo[idx[sel], None] * E / np.pi * np.exp(-self.water.c * np.linalg.norm(Pm, axis=1)[:, None])
+        # (Per channel and with full-shape operands: numpy broadcasts short axes slowly.)
+        alb, dist = particles.albedo[idx[sel]], np.linalg.norm(Pm, axis=1)
+        rad = np.empty(E.shape)
+        for ch in range(3):
+            rad[:, ch] = alb * E[:, ch] / np.pi * np.exp(-np.float64(self.water.c[ch]) * dist)
         area = np.pi * r_g ** 2
         # Leave out particles that change no pixel by a quarter of a grey level (most of the
         # tiny, distant ones) and small ones behind the scene.
@@ -342,8 +346,8 @@ class Recording:
         mid = mid[sel]
         cu = np.clip(np.round(mid[:, 0]).astype(int), 0, W - 1)
         cv = np.clip(np.round(mid[:, 1]).astype(int), 0, H - 1)
-        peak_alpha = np.minimum(area / (np.pi * np.maximum(radius, 0.7) ** 2), 1.0)[:, None]
-        g = np.float32(self.gain) * self.wb
+        peak_alpha = np.repeat(np.minimum(area / (np.pi * np.maximum(radius, 0.7) ** 2), 1.0)[:, None], 3, 1)
+        g = np.tile(np.float32(self.gain) * self.wb, (len(sel), 1))
         bg = L_bg[cv, cu] * g
         fg = bg * (1 - peak_alpha) + rad * g * peak_alpha
         white = float(self.spec["sensor"]["white"])

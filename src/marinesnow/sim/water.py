@@ -85,11 +85,16 @@ class Water:
             P = (P[..., 0], P[..., 1], P[..., 2])
             if n is not None:
                 n = (n[..., 0], n[..., 1], n[..., 2])
-        E = None
-        for f, d in self.lamp_terms(P, n):
-            term = f[..., None] * np.exp(-self.c * d[..., None])
-            E = term if E is None else E + term
-        return (E * self.colour).astype(np.float32)
+        # Channel by channel: broadcasting a (3,) axis against planes is many times slower.
+        lamps = self.lamp_terms(P, n)
+        E = np.empty(np.shape(lamps[0][0]) + (3,), np.float32)
+        for ch in range(3):
+            e = None
+            for f, d in lamps:
+                term = f * np.exp(-self.c[ch] * d)
+                e = term if e is None else e + term
+            E[..., ch] = e * self.colour[ch]
+        return E
 
     # ------------------------------------------------------------------ backscatter
     def _phase(self, cos_theta):
