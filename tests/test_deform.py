@@ -7,7 +7,8 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from marinesnow.models.deform import ModulatedDeformConv2d, deform_conv2d_loop, deform_conv2d_torch
+from marinesnow.models.deform import (ModulatedDeformConv2d, deform_conv2d_loop, deform_conv2d_simple,
+                                      deform_conv2d_torch)
 
 try:
     from torchvision.ops import deform_conv2d as tv_deform_conv2d
@@ -114,3 +115,30 @@ def test_non_contiguous_inputs():
     got = deform_conv2d_torch(x.to(memory_format=torch.channels_last), off.to(memory_format=torch.channels_last),
                               w, b, mask=mask.to(memory_format=torch.channels_last), **kw)
     assert rel(got, deform_conv2d_loop(x, off, w, b, mask=mask, **kw)) <= 1e-5
+
+
+def test_simple_kernel_equals_fast_kernel_with_and_without_autograd():
+    # the in-place no-autograd branch, the autograd branch, and the plain one-grid_sample kernel
+    for i in (0, 2, 4):
+        x, off, w, b, mask, kw = case(50 + i, **CASES[i])
+        with torch.no_grad():
+            fast = deform_conv2d_torch(x, off, w, b, mask=mask, **kw)
+        args = [t.clone().requires_grad_() for t in (x, off, w, b, mask)]
+        grad_path = deform_conv2d_torch(*args[:4], mask=args[4], **kw)
+        simple = deform_conv2d_simple(x, off, w, b, mask=mask, **kw)
+        assert rel(fast, simple) <= 1e-6 and rel(grad_path, simple) <= 1e-6
+
+
+def test_module_equals_loop_reference_with_learned_offsets():
+    torch.manual_seed(3)
+    m = ModulatedDeformConv2d(8, 6, deformable_groups=4)
+    with torch.no_grad():
+        m.conv_offset.weight.normal_(0, 0.3)
+        m.conv_offset.bias.normal_(0, 1.0)
+    x, guide = torch.randn(2, 8, 7, 9), torch.randn(2, 8, 7, 9)
+    with torch.no_grad():
+        o = m.conv_offset(guide)
+        want = deform_conv2d_loop(x, o[:, :72], m.weight, m.bias, 1, 1, 1, torch.sigmoid(o[:, 72:]))
+        for fmt in (torch.contiguous_format, torch.channels_last):
+            got = m(x.contiguous(memory_format=fmt), guide.contiguous(memory_format=fmt))
+            assert rel(got, want) <= 1e-5

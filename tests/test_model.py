@@ -113,3 +113,67 @@ def test_presets_are_data_and_bad_ones_fail_clearly():
         ModelConfig(frames=4)
     with pytest.raises(ValueError, match="takes 5 frames"):
         micro()(torch.zeros(1, 3, 3, 8, 8))
+
+
+def _reference_frontend(fe, x):
+    """The alignment front end as EDVR writes it (convs of concatenations, all frames in one
+    batch, fusion of the concatenated frames): the slow obvious peer of the fast paths."""
+    import torch.nn.functional as F
+
+    lrelu = lambda t: F.leaky_relu(t, 0.1)  # noqa: E731
+    up = lambda t: F.interpolate(t, scale_factor=2, mode="bilinear", align_corners=False)  # noqa: E731
+    B, T, C, H, W = x.shape
+    p = fe.pyramid
+    f1 = p.extract(lrelu(p.conv_first(x.reshape(B * T, C, H, W))))
+    f2 = lrelu(p.l2[1](lrelu(p.l2[0](f1))))
+    f3 = lrelu(p.l3[1](lrelu(p.l3[0](f2))))
+    nbr = [f1, f2, f3]
+    ref = [f.reshape(B, T, *f.shape[1:])[:, fe.centre].repeat_interleave(T, 0) for f in nbr]
+    pcd, up_off, up_feat = fe.pcd, None, None
+    for i in (2, 1, 0):
+        off = lrelu(pcd.offset_conv1[i](torch.cat([nbr[i], ref[i]], 1)))
+        off = lrelu(pcd.offset_conv2[i](off if i == 2 else torch.cat([off, up_off], 1)))
+        if i < 2:
+            off = lrelu(pcd.offset_conv3[i](off))
+        feat = pcd.dcn[i](nbr[i], off)
+        if i < 2:
+            feat = pcd.feat_conv[i](torch.cat([feat, up_feat], 1))
+        if i > 0:
+            feat = lrelu(feat)
+            up_off, up_feat = up(off) * 2, up(feat)
+    off = lrelu(pcd.cas_offset_conv2(lrelu(pcd.cas_offset_conv1(torch.cat([feat, ref[0]], 1)))))
+    aligned = lrelu(pcd.cas_dcn(feat, off)).reshape(B, -1, H, W)
+    return fe.conv_last(fe.reconstruction(fe.fusion(aligned))) + x[:, fe.centre]
+
+
+def _deforming(model):
+    # non-zero offset predictors and U-Net output, so every branch matters
+    with torch.no_grad():
+        for m in model.modules():
+            if hasattr(m, "conv_offset"):
+                m.conv_offset.weight.normal_(0, 0.1)
+                m.conv_offset.bias.normal_(0, 1.0)
+        model.unet.conv_out.weight.normal_(0, 0.1)
+    return model
+
+
+def test_front_end_equals_the_reference_formulation():
+    model = _deforming(micro(extract_blocks=1, deformable_groups=4))
+    x = torch.rand(2, 5, 3, 20, 28) * 2 - 1
+    with torch.no_grad():
+        want = _reference_frontend(model.frontend, x)
+        got = model.frontend(x)
+    assert torch.allclose(got, want, atol=1e-5, rtol=1e-5)
+    # and with autograd (training): same values, gradients flow to every parameter
+    y = model.frontend(x)
+    assert torch.allclose(y, want, atol=1e-5, rtol=1e-5)
+    y.square().mean().backward()
+    assert all(p.grad is not None for p in model.frontend.parameters())
+
+
+def test_forward_from_per_frame_features_equals_forward():
+    model = _deforming(micro()).eval()
+    x = torch.rand(2, 5, 3, 13, 29) * 2 - 1
+    with torch.no_grad():
+        feats = [model.frame_features(x[:, t]) for t in range(5)]
+        assert torch.allclose(model.forward_features(feats, x[:, 2]), model(x), atol=1e-6, rtol=1e-6)

@@ -91,21 +91,43 @@ class BVIMamba(nn.Module):
                 m.scan_backend = backend
         return self
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        B, T, C, H, W = x.shape
-        if T != self.config.frames:
-            raise ValueError(f"the model takes {self.config.frames} frames, got {T}")
+    def _pad(self, x: torch.Tensor) -> torch.Tensor:
+        """``(N, C, H, W)`` padded (edge replication) to a multiple of ``cfg.multiple``."""
         m = self.config.multiple
-        ph, pw = (-H) % m, (-W) % m
-        if ph or pw:
-            x = F.pad(x.reshape(B, T * C, H, W), (0, pw, 0, ph), mode="replicate").reshape(B, T, C, H + ph, W + pw)
-        front = self.frontend(x)  # the centre frame plus the aligned, fused correction
+        ph, pw = (-x.shape[-2]) % m, (-x.shape[-1]) % m
+        return F.pad(x, (0, pw, 0, ph), mode="replicate") if ph or pw else x
+
+    def _refine(self, front: torch.Tensor, H: int, W: int) -> torch.Tensor:
         out = self.unet(front)
         if self.config.residual:
             # the U-Net refines the front end's full-resolution output rather than replacing it:
             # its patch-4 bottleneck alone cannot place pixel-sized corrections (snow flakes)
             out = out + front
         return out[..., :H, :W]
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        B, T, C, H, W = x.shape
+        if T != self.config.frames:
+            raise ValueError(f"the model takes {self.config.frames} frames, got {T}")
+        x = self._pad(x.reshape(B, T * C, H, W))
+        front = self.frontend(x.reshape(B, T, C, *x.shape[-2:]))  # the centre frame plus the aligned correction
+        return self._refine(front, H, W)
+
+    # Video: a frame is part of T consecutive windows; what the model computes of a frame alone
+    # (its feature pyramid) is computed once with frame_features and reused by forward_features.
+
+    def frame_features(self, frames: torch.Tensor) -> list[torch.Tensor]:
+        """``(N, 3, H, W)`` → the per-frame features :meth:`forward_features` takes (padded inside)."""
+        return self.frontend.frame_features(self._pad(frames))
+
+    def forward_features(self, feats: list[list[torch.Tensor]], centre: torch.Tensor) -> torch.Tensor:
+        """``forward`` of a window from its ``T`` frames' :meth:`frame_features` (batch ``B`` each)
+        and its centre frame ``(B, 3, H, W)`` → ``(B, 3, H, W)``; equal to ``forward`` of the
+        window up to float rounding."""
+        if len(feats) != self.config.frames:
+            raise ValueError(f"the model takes {self.config.frames} frames, got {len(feats)}")
+        H, W = centre.shape[-2:]
+        return self._refine(self.frontend.fuse(feats, self._pad(centre)), H, W)
 
 
 def _init_linear(m: nn.Module) -> None:

@@ -21,6 +21,7 @@ runs wherever torch does, with the same weights.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import torch
@@ -101,13 +102,7 @@ def deform_conv2d_torch(input, offset, weight, bias=None, stride=1, padding=0, d
     # (row, column), the order of the offsets: grid[..., c] = base[c] + scale[c] · offset[c].
     xt = x.transpose(2, 3)
     scale = (2.0 / (H - 1), 2.0 / (W - 1))
-    ky = torch.arange(kh, dtype=torch.float64).mul_(dh).repeat_interleave(kw)  # (K,)
-    kx = torch.arange(kw, dtype=torch.float64).mul_(dw).repeat(kh)
-    by = torch.arange(oh, dtype=torch.float64) * sh - ph
-    bx = torch.arange(ow, dtype=torch.float64) * sw - pw
-    base = [((ky.view(K, 1, 1) + by.view(1, oh, 1)) * scale[0] - 1.0).expand(K, oh, ow),
-            ((kx.view(K, 1, 1) + bx.view(1, 1, ow)) * scale[1] - 1.0).expand(K, oh, ow)]
-    base = [b.to(device=dev, dtype=dt) for b in base]  # (K, oh, ow) each
+    base = _base_grid(kh, kw, sh, sw, ph, pw, dh, dw, oh, ow, H, W, dev, dt)  # (K, oh, ow) rows, columns
     off = offset.to(dt).reshape(B, G, K, 2, oh, ow)
     need_grad = torch.is_grad_enabled() and any(
         t is not None and t.requires_grad for t in (input, offset, weight, bias, mask))
@@ -269,9 +264,25 @@ class ModulatedDeformConv2d(nn.Module):
         nn.init.zeros_(self.conv_offset.bias)
 
     def forward(self, x: torch.Tensor, guide: torch.Tensor) -> torch.Tensor:
-        # NCHW, what the kernel reads fastest: a channels-last guide is converted, not the
-        # conv's output, which has ~7x the channels (a channels-last to NCHW copy is slow)
+        # NCHW, what the pure PyTorch kernel reads fastest: a channels-last guide is converted,
+        # not the conv's output, which has ~7x the channels (a channels-last to NCHW copy is
+        # slow). A fused variant (grid straight from a channels-last conv, taps pixel-major)
+        # was measured ~7% slower end to end: the matmul then needs a permuted copy.
         o = self.conv_offset(guide.contiguous())
         n = self.groups * self.weight.shape[2] * self.weight.shape[3]
         offset, mask = o[:, : 2 * n], torch.sigmoid(o[:, 2 * n:])
         return deform_conv2d(x, offset, self.weight, self.bias, self.stride, self.padding, self.dilation, mask)
+
+
+@functools.lru_cache(maxsize=8)  # a few sizes per tile: the pyramid levels
+def _base_grid(kh, kw, sh, sw, ph, pw, dh, dw, oh, ow, H, W, device, dtype) -> tuple[torch.Tensor, torch.Tensor]:
+    """Rows and columns ``(kh·kw, oh, ow)`` of the taps at zero offset, in ``grid_sample``'s
+    ``align_corners=True`` coordinates (−1 … 1 over ``H`` rows and ``W`` columns)."""
+    K = kh * kw
+    ky = (torch.arange(kh, dtype=torch.float64) * dh).repeat_interleave(kw)
+    kx = (torch.arange(kw, dtype=torch.float64) * dw).repeat(kh)
+    by = torch.arange(oh, dtype=torch.float64) * sh - ph
+    bx = torch.arange(ow, dtype=torch.float64) * sw - pw
+    rows = ((ky.view(K, 1, 1) + by.view(1, oh, 1)) * (2.0 / (H - 1)) - 1.0).expand(K, oh, ow)
+    cols = ((kx.view(K, 1, 1) + bx.view(1, 1, ow)) * (2.0 / (W - 1)) - 1.0).expand(K, oh, ow)
+    return (rows.to(device=device, dtype=dtype).contiguous(), cols.to(device=device, dtype=dtype).contiguous())

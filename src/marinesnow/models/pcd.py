@@ -146,10 +146,9 @@ class AlignmentFrontEnd(nn.Module):
         self.conv_last = nn.Conv2d(nf, in_ch, 3, 1, 1)
 
     def frame_features(self, frames: torch.Tensor) -> list[torch.Tensor]:
-        """``(N, 3, H, W)`` → what alignment needs of each frame alone: the pyramid's three levels,
-        then the three :meth:`PCDAlignment.neighbour_terms` (each ``(N, nf, h, w)``)."""
-        pyr = self.pyramid(frames.contiguous(memory_format=torch.channels_last))
-        return pyr + self.pcd.neighbour_terms(pyr)
+        """``(N, 3, H, W)`` → what alignment needs of each frame alone: the pyramid's three levels
+        ``(N, nf, H / 2^l, W / 2^l)``, channels-last."""
+        return self.pyramid(frames.contiguous(memory_format=torch.channels_last))
 
     def _reconstruct(self, aligned: list[torch.Tensor], centre: torch.Tensor) -> torch.Tensor:
         # fusion (a 1×1 conv of the T aligned features concatenated) as a sum over the frames
@@ -164,17 +163,15 @@ class AlignmentFrontEnd(nn.Module):
         """The output from the :meth:`frame_features` of a window's ``T`` frames (``feats[t]``,
         batch ``B`` each) and its centre frame ``(B, 3, H, W)``; frame by frame, so that only
         one frame's alignment temporaries are alive at a time."""
-        L = PCDAlignment.LEVELS
-        ref = feats[self.centre][:L]
+        ref = feats[self.centre]
         ref_terms = self.pcd.reference_terms(ref)
-        aligned = [self.pcd(f[:L], ref, f[L:], ref_terms) for f in feats]
+        aligned = [self.pcd(f, ref, ref_terms=ref_terms) for f in feats]
         return self._reconstruct(aligned, centre)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         B, T, C, H, W = x.shape
-        L = PCDAlignment.LEVELS
         feats = self.frame_features(x.reshape(B * T, C, H, W))
-        ref = [f.unflatten(0, (B, T))[:, self.centre] for f in feats[:L]]
-        # all T frames in one batch (B·T, …) against the reference of their item
-        aligned = self.pcd(feats[:L], ref, feats[L:]).unflatten(0, (B, T))
-        return self._reconstruct([aligned[:, t] for t in range(T)], x[:, self.centre])
+        # frame by frame (B at a time): on the CPU the smaller temporaries stay in cache, which
+        # is faster than one batch of all B·T frames
+        per_frame = [[f.unflatten(0, (B, T))[:, t] for f in feats] for t in range(T)]
+        return self.fuse(per_frame, x[:, self.centre])
