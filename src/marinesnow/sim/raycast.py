@@ -314,9 +314,11 @@ def _from_coarse(rays, t0, t1, ok, tc, fc, f, h, w, fx, t_max, big, out):
     unresolved = [np.flatnonzero(ok & (tmin < big) & cand & ~(ta < tb))]
     cand &= ta < tb
     span = (tb - ta) * rays.length()
-    steps = np.array([3, 6, 12, 24])[np.searchsorted(np.array([0.09, 0.18, 0.36], np.float32), span, side="right")]
-    for n in (3, 6, 12, 24):
-        idx = np.flatnonzero(cand & (steps == n))
+    # Steps of at most 3 cm: 3, 6, 12 or 24 of them (candidates' spans are finite).
+    group = (span >= np.float32(0.09)).view(np.int8) + (span >= np.float32(0.18)).view(np.int8) \
+        + (span >= np.float32(0.36)).view(np.int8)
+    for g, n in enumerate((3, 6, 12, 24)):
+        idx = np.flatnonzero(cand & (group == g))
         if idx.size:
             bad, _ = _solve(rays, ta[idx], tb[idx], n, out, idx, chunk=n)
             unresolved.append(bad)
