@@ -5,14 +5,22 @@ For each method and resolution a fresh process enhances a generated lossless cli
 measured at two clip lengths to show it does not grow with the number of frames. The peer
 is `none` (decode + lossless encode only: the I/O floor). Prints one line per figure last.
 
+The model method (BVI-Mamba, tile 384 / overlap 32 as in the demo config) runs on shorter
+clips (``--model-frames`` and twice that); its checkpoint is ``--checkpoint``, else
+results/train/model.pt, else a freshly initialised ``tiny`` model saved to a temporary
+model file (the speed does not depend on the weights; the line says which was used).
+``--model-peer`` also times the model without the per-frame feature cache.
+
     .venv/bin/python bench/bench_enhance.py [--frames 12] [--methods none,median_spatial,...]
-        [--checkpoint results/train/model.pt]
+        [--model-frames 3] [--checkpoint results/train/model.pt] [--no-model] [--model-peer]
+        [--sizes 640x360,2048x1080] [--threads 1]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import tempfile
@@ -21,12 +29,16 @@ from pathlib import Path
 import numpy as np
 
 CHILD = r"""
-import json, resource, sys, time
+import json, os, resource, sys, time
+import cv2, torch
+threads = int(os.environ.get("BENCH_THREADS", "1"))
+torch.set_num_threads(threads)
+cv2.setNumThreads(threads)
 from marinesnow.enhance import enhance_sequence
 name, spec, src, out = sys.argv[1], json.loads(sys.argv[2]), sys.argv[3], sys.argv[4]
-t0 = time.perf_counter()
 stats = enhance_sequence(name, spec, src, out, out + ".json", progress=False, stills=0)
-print(json.dumps({"fps": stats["fps_processed"], "rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+print(json.dumps({"fps": stats["fps_processed"], "frames": stats["frames"],
+                  "rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
 """
 
 
@@ -50,46 +62,85 @@ def make_clip(path: Path, n: int, w: int, h: int, seed: int = 0) -> Path:
     return path
 
 
-def run(name: str, spec: dict, src: Path, out: Path) -> dict:
+def run(name: str, spec: dict, src: Path, out: Path, threads: int) -> dict:
+    env = {**os.environ, "BENCH_THREADS": str(threads)}
     r = subprocess.run([sys.executable, "-c", CHILD, name, json.dumps(spec), str(src), str(out)],
-                       capture_output=True, text=True)
+                       capture_output=True, text=True, env=env)
     if r.returncode != 0:
         raise SystemExit(f"{name} failed: {r.stderr[-2000:]}")
     return json.loads(r.stdout.strip().splitlines()[-1])
+
+
+def model_checkpoint(arg: str | None, tmp: Path) -> tuple[str, str]:
+    """The model file to time and a few words on what it is."""
+    if arg:
+        return arg, f"checkpoint {arg}"
+    default = Path("results/train/model.pt")
+    if default.exists():
+        return str(default), f"trained checkpoint {default}"
+    import torch
+
+    from marinesnow.models.bvimamba import build_model
+    from marinesnow.models.checkpoint import save_model
+
+    torch.manual_seed(0)
+    path = save_model(build_model("tiny"), tmp / "fresh_tiny.pt")
+    return str(path), "freshly initialised tiny preset (no results/train/model.pt)"
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=12)
     ap.add_argument("--methods", default="none,median_spatial,median_adaptive,median_temporal")
-    ap.add_argument("--checkpoint", help="also time the model method with this model.pt")
-    ap.add_argument("--tile", type=int, default=512)
+    ap.add_argument("--model-frames", type=int, default=3, help="frames of the model's shorter clip")
+    ap.add_argument("--checkpoint", help="model file to time (default: results/train/model.pt or a fresh tiny)")
+    ap.add_argument("--no-model", action="store_true", help="classical methods only")
+    ap.add_argument("--model-peer", action="store_true", help="also time the model without its feature cache")
+    ap.add_argument("--tile", type=int, default=384)
+    ap.add_argument("--overlap", type=int, default=32)
+    ap.add_argument("--sizes", default="640x360,2048x1080")
+    ap.add_argument("--threads", type=int, default=1)
     args = ap.parse_args()
-    specs = {m: {} for m in args.methods.split(",")}
-    specs.get("median_spatial", {}).update(k=5)
-    specs.get("median_temporal", {}).update(k=3, frames=3)
-    if args.checkpoint:
-        specs["model"] = {"checkpoint": args.checkpoint, "tile": args.tile, "overlap": 32, "batch": 1}
+    specs = {m: ({}, args.frames) for m in args.methods.split(",") if m}
+    if "median_spatial" in specs:
+        specs["median_spatial"][0].update(k=5)
+    if "median_temporal" in specs:
+        specs["median_temporal"][0].update(k=3, frames=3)
     lines = []
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        for w, h in [(640, 360), (2048, 1080)]:
-            short = make_clip(tmp / f"s{w}.mkv", args.frames, w, h)
-            long = make_clip(tmp / f"l{w}.mkv", 2 * args.frames, w, h)
+        if not args.no_model:
+            ckpt, what = model_checkpoint(args.checkpoint, tmp)
+            print(f"model: {what}; tile {args.tile}, overlap {args.overlap}, batch 1, {args.threads} thread(s)")
+            mspec = {"kind": "model", "checkpoint": ckpt, "tile": args.tile, "overlap": args.overlap, "batch": 1}
+            specs["model"] = (mspec, args.model_frames)
+            if args.model_peer:
+                specs["model_nocache"] = ({**mspec, "cache": False}, args.model_frames)
+        for size in args.sizes.split(","):
+            w, h = (int(v) for v in size.split("x"))
+            clips = {}
             res = {}
-            for name, spec in specs.items():
-                a = run(name, spec, short, str(tmp / f"o_{name}_{w}.mkv"))
-                b = run(name, spec, long, str(tmp / f"p_{name}_{w}.mkv"))
+            for name, (spec, n) in specs.items():
+                for k in (n, 2 * n):
+                    if k not in clips:
+                        clips[k] = make_clip(tmp / f"c{w}_{k}.mkv", k, w, h)
+                a = run(name, spec, clips[n], tmp / f"o_{name}_{w}.mkv", args.threads)
+                b = run(name, spec, clips[2 * n], tmp / f"p_{name}_{w}.mkv", args.threads)
                 res[name] = (a, b)
-                print(f"  {name:16s} {w}x{h}: {a['fps']:.2f} frames/s ({args.frames} frames), "
-                      f"peak RSS {a['rss_mb']:.0f} MB ({args.frames} frames) / {b['rss_mb']:.0f} MB "
-                      f"({2 * args.frames} frames)", flush=True)
-            peer = res["none"][0]["fps"] if "none" in res else None
+                print(f"  {name:16s} {w}x{h}: {a['fps']:.3f} / {b['fps']:.3f} frames/s, peak RSS "
+                      f"{a['rss_mb']:.0f} MB ({a['frames']} frames) / {b['rss_mb']:.0f} MB ({b['frames']} frames)",
+                      flush=True)
+            peer = res["none"][1]["fps"] if "none" in res else None
             for name, (a, b) in res.items():
-                ratio = f"{a['fps'] / peer:.3f}" if peer else "n/a"
-                lines.append(f"{name} {w}x{h}: {a['fps']:.2f} frames/s | none (I/O floor): "
-                             f"{peer:.2f} frames/s | ratio {ratio} | peak RSS {a['rss_mb']:.0f} MB -> "
-                             f"{b['rss_mb']:.0f} MB at 2x frames")
+                fps = b["fps"]  # the longer clip: closer to the steady state
+                ratio = f"{fps / peer:.4f}" if peer else "n/a"
+                lines.append(f"{name} {w}x{h}: {fps:.3f} frames/s | none (I/O floor): "
+                             f"{peer:.2f} frames/s | ratio {ratio} | peak RSS {a['rss_mb']:.0f} MB "
+                             f"({a['frames']} frames) -> {b['rss_mb']:.0f} MB ({b['frames']} frames)")
+            if "model" in res and "model_nocache" in res:
+                f1, f0 = res["model"][1]["fps"], res["model_nocache"][1]["fps"]
+                lines.append(f"model {w}x{h} feature cache: {f1:.3f} frames/s | without: {f0:.3f} frames/s | "
+                             f"ratio {f1 / f0:.2f}x")
     print()
     print("\n".join(lines))
 

@@ -167,3 +167,118 @@ def test_tiled_equals_untiled_for_a_local_model():
     with torch.no_grad():
         seamy = tiled_apply(fn, frames, tile=64, overlap=4, batch=3)
     assert (seamy - full).abs().max().item() > 1e-3
+
+
+# ----------------------------------------------------------------------------- the model, tiled
+
+def _tiny(seed=0, **over):
+    from marinesnow.models.bvimamba import build_model
+    from marinesnow.models.presets import model_config
+
+    torch.manual_seed(seed)
+    model = build_model(model_config("tiny", over)).eval()
+    with torch.no_grad():  # non-zero offsets and U-Net output: every branch matters
+        for m in model.modules():
+            if hasattr(m, "conv_offset"):
+                m.conv_offset.weight.normal_(0, 0.05)
+                m.conv_offset.bias.normal_(0, 0.5)
+        model.unet.conv_out.weight.normal_(0, 0.05)
+    return model
+
+
+def test_streaming_features_equal_window_by_window_and_are_computed_once():
+    from marinesnow.tiling import StreamingTiledModel
+
+    model = _tiny(depths=[1, 1], heads=[2, 2])
+    frames = [rng.integers(0, 256, (40, 72, 3), dtype=np.uint8) for _ in range(7)]
+    stream = StreamingTiledModel(model, tile=32, overlap=8, batch=2)  # 2x3 tiles, 3 batches
+    with torch.inference_mode():
+        for idx, win in enhance.windows(iter(frames), 5, indices=True):
+            x = torch.from_numpy(win).permute(0, 3, 1, 2).float() / 127.5 - 1.0
+            got = stream(x, idx)
+            want = tiled_apply(model, x, 32, 8, 2)
+            assert (got - want).abs().max().item() < 1e-5
+            assert set(stream.cache) == set(idx)  # frames that left the window are gone
+    assert stream.computed == 7 * 3  # each frame's features once per tile batch
+
+
+def test_model_method_with_and_without_feature_cache(tmp_path):
+    from marinesnow.models.checkpoint import save_model
+
+    ckpt = save_model(_tiny(depths=[1, 1], heads=[2, 2]), tmp_path / "m.pt")
+    frames = rng.integers(0, 256, (6, 40, 72, 3), dtype=np.uint8)
+    src = tmp_path / "in.mkv"
+    video.write_video(src, frames, 10)
+    outs = {}
+    for cache in (True, False):
+        spec = {"kind": "model", "checkpoint": str(ckpt), "tile": 32, "overlap": 8, "batch": 3, "cache": cache}
+        method = enhance.make_method("m", spec)
+        assert method.indexed == cache
+        out = tmp_path / f"out_{cache}.mkv"
+        enhance.enhance_video(src, out, method, progress=False)
+        outs[cache] = video.read_video(out).astype(int)
+    assert outs[True].shape == frames.shape
+    # equal up to float rounding, which can move a value across a .5 step of the uint8 output
+    assert np.abs(outs[True] - outs[False]).max() <= 1
+
+
+def _hard_cut(length, lo_edge, hi_edge, overlap):
+    """Blending weights with no feathering: each tile owns its half of an overlap outright."""
+    w = np.ones(length, np.float32)
+    if lo_edge:
+        w[: overlap // 2] = 0
+    if hi_edge:
+        w[length - (overlap - overlap // 2):] = 0
+    return w
+
+
+def _seams(fn, frames, tile, overlap, monkeypatch):
+    """``seam_step`` of ``fn`` tiled with feathering and with hard cuts."""
+    from marinesnow import tiling
+
+    with torch.no_grad():
+        full = fn(frames[None])[0]
+        feathered = tiling.seam_step(tiled_apply(fn, frames, tile, overlap, 2) - full, full, tile, overlap)
+        with monkeypatch.context() as mp:
+            mp.setattr(tiling, "_ramp", _hard_cut)
+            hard = tiling.seam_step(tiled_apply(fn, frames, tile, overlap, 2) - full, full, tile, overlap)
+    return feathered, hard
+
+
+def _textured(t, h, w, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    base = torch.nn.functional.interpolate(torch.rand(1, 3, h // 15 + 1, w // 15 + 1, generator=g), size=(h, w),
+                                           mode="bicubic")[0]
+    return (base + 0.03 * torch.randn(t, 3, h, w, generator=g)).clamp(0, 1) * 2 - 1
+
+
+def test_feathering_spreads_the_hand_over_where_tiles_see_less_context(monkeypatch):
+    # A model whose edge effect reaches past the overlap's dead quarter and its middle (a
+    # zero-padded 41x41 box blur: tiles darken within 20 px of their edges, as the trained model
+    # errs within ~40 px of a tile edge), so tiled differs from untiled near the borders.
+    blur = torch.nn.Conv2d(9, 3, 41, padding=20, bias=False)
+    torch.nn.init.constant_(blur.weight, 1.0 / (9 * 41 * 41))
+
+    def fn(x):
+        return blur(x.flatten(1, 2))
+
+    feathered, hard = _seams(fn, _textured(3, 90, 150), tile=64, overlap=32, monkeypatch=monkeypatch)
+    assert hard > 1.5               # a hard cut: a step larger than the image's own (measured 2.5)
+    assert feathered < 0.5 * hard   # feathering spreads it over the ramp (measured 0.89)
+
+
+def test_trained_model_tiles_without_seams(monkeypatch):
+    # Where a trained checkpoint exists (results/train/model.pt, or MARINESNOW_TEST_MODEL): at the
+    # demo's tile 384 / overlap 32 on a 640x360 frame. A random-weight model cannot stand in: its
+    # tiling error is pixel-scale noise (~1e-4), which has no seam to find.
+    import os
+
+    from marinesnow.models.checkpoint import load_model
+
+    path = Path(os.environ.get("MARINESNOW_TEST_MODEL", "results/train/model.pt"))
+    if not path.exists():
+        pytest.skip(f"no trained model at {path}")
+    model = load_model(path).eval()
+    feathered, hard = _seams(model, _textured(5, 360, 640), tile=384, overlap=32, monkeypatch=monkeypatch)
+    # the demo model (300 steps): feathered 0.040, hard cut 0.115 of the image's typical step
+    assert feathered < 0.07 < 0.09 < hard

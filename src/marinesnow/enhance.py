@@ -36,14 +36,20 @@ log = logging.getLogger("marinesnow.enhance")
 
 @dataclass
 class Method:
-    """A frame-window → frame function and the window length it needs."""
+    """A frame-window → frame function and the window length it needs.
+
+    ``indexed`` methods also take the window's frame indices (``fn(window, indices)``, as
+    :func:`windows` gives them with ``indices=True``), so that they can reuse what they computed
+    of a frame in an earlier window; called without indices they work window by window.
+    """
 
     name: str
     window: int
-    fn: Callable[[np.ndarray], np.ndarray]
+    fn: Callable[..., np.ndarray]
+    indexed: bool = False
 
-    def __call__(self, window: np.ndarray) -> np.ndarray:
-        return self.fn(window)
+    def __call__(self, window: np.ndarray, indices=None) -> np.ndarray:
+        return self.fn(window, indices) if self.indexed else self.fn(window)
 
 
 def reflect_index(i: int, n: int) -> int:
@@ -55,8 +61,9 @@ def reflect_index(i: int, n: int) -> int:
     return i if i < n else period - i
 
 
-def windows(frames: Iterator[np.ndarray], t: int) -> Iterator[np.ndarray]:
-    """Yield, for every frame of the stream, the ``(t, H, W, 3)`` window centred on it.
+def windows(frames: Iterator[np.ndarray], t: int, indices: bool = False) -> Iterator[np.ndarray]:
+    """Yield, for every frame of the stream, the ``(t, H, W, 3)`` window centred on it
+    (with ``indices``: ``(frame indices, window)`` pairs).
 
     Holds at most ``t`` frames. The ends are completed by :func:`reflect_index`.
     """
@@ -77,7 +84,7 @@ def windows(frames: Iterator[np.ndarray], t: int) -> Iterator[np.ndarray]:
         next_out += 1
         while buf and next(iter(buf)) < next_out - r:
             buf.popitem(last=False)
-        return win
+        return (idx, win) if indices else win
 
     for frame in frames:
         buf[n] = frame
@@ -146,8 +153,8 @@ def enhance_video(source: str | Path, out: str | Path, method: Method, fps=None,
             from tqdm import tqdm
             bar = tqdm(total=info.frame_count, unit="frame", desc=f"{method.name} {source.name}", mininterval=1.0)
         frames = (f.image for f in read_frames(source, fps=info.fps))
-        for i, win in enumerate(windows(frames, method.window)):
-            result = method(win)
+        for i, (idx, win) in enumerate(windows(frames, method.window, indices=True)):
+            result = method(win, idx)
             if result.shape != win.shape[1:] or result.dtype != np.uint8:
                 raise UserError(f"method {method.name}", f"returned {result.shape} {result.dtype}, "
                                                          f"expected {win.shape[1:]} uint8")

@@ -8,6 +8,7 @@ overlap (and stay 1 at the frame border), so there are no seams.
 
 from __future__ import annotations
 
+import ctypes
 import math
 from collections.abc import Callable
 
@@ -46,6 +47,33 @@ def _ramp(length: int, lo_edge: bool, hi_edge: bool, overlap: int) -> np.ndarray
     return w
 
 
+def tile_boxes(h: int, w: int, tile: int, overlap: int) -> tuple[list[tuple[int, int]], int, int]:
+    """The tiles' top-left corners ``(y, x)`` and their common size ``(th, tw)`` for an ``h×w`` frame."""
+    boxes = [(y, x) for y in tile_starts(h, tile, overlap) for x in tile_starts(w, tile, overlap)]
+    return boxes, min(tile, h), min(tile, w)
+
+
+def _blend(run_chunk: Callable[[int, list[tuple[int, int]]], torch.Tensor], h: int, w: int, tile: int,
+           overlap: int, batch: int, device) -> torch.Tensor:
+    """Feathered blending of ``run_chunk(k, boxes)`` → ``(len(boxes), C_out, th, tw)`` over the
+    ``k``-th batch of tiles; returns ``(C_out, h, w)`` float32."""
+    boxes, th, tw = tile_boxes(h, w, tile, overlap)
+    acc = None
+    weight = torch.zeros((1, h, w), dtype=torch.float32, device=device)
+    for k, b0 in enumerate(range(0, len(boxes), batch)):
+        chunk = boxes[b0:b0 + batch]
+        out = run_chunk(k, chunk).float()
+        if acc is None:
+            acc = torch.zeros((out.shape[1], h, w), dtype=torch.float32, device=device)
+        for (y, x), o in zip(chunk, out):
+            wy = _ramp(th, y > 0, y + th < h, overlap)
+            wx = _ramp(tw, x > 0, x + tw < w, overlap)
+            wt = torch.from_numpy(np.outer(wy, wx)).to(device)[None]
+            acc[:, y:y + th, x:x + tw] += o * wt
+            weight[:, y:y + th, x:x + tw] += wt
+    return acc / weight
+
+
 def tiled_apply(fn: Callable[[torch.Tensor], torch.Tensor], frames: torch.Tensor, tile: int,
                 overlap: int, batch: int = 4) -> torch.Tensor:
     """Apply ``fn`` to ``frames`` ``(T, C, H, W)`` tile by tile; return ``(C_out, H, W)`` float32.
@@ -53,43 +81,124 @@ def tiled_apply(fn: Callable[[torch.Tensor], torch.Tensor], frames: torch.Tensor
     ``fn`` takes ``(B, T, C, h, w)`` and returns ``(B, C_out, h, w)``.
     """
     _, _, h, w = frames.shape
-    ys, xs = tile_starts(h, tile, overlap), tile_starts(w, tile, overlap)
     th, tw = min(tile, h), min(tile, w)
-    boxes = [(y, x) for y in ys for x in xs]
-    acc = None
-    weight = torch.zeros((1, h, w), dtype=torch.float32, device=frames.device)
-    for b0 in range(0, len(boxes), batch):
-        chunk = boxes[b0:b0 + batch]
-        inp = torch.stack([frames[:, :, y:y + th, x:x + tw] for y, x in chunk])
-        out = fn(inp).float()
-        if acc is None:
-            acc = torch.zeros((out.shape[1], h, w), dtype=torch.float32, device=frames.device)
-        for (y, x), o in zip(chunk, out):
-            wy = _ramp(th, y > 0, y + th < h, overlap)
-            wx = _ramp(tw, x > 0, x + tw < w, overlap)
-            wt = torch.from_numpy(np.outer(wy, wx)).to(frames.device)[None]
-            acc[:, y:y + th, x:x + tw] += o * wt
-            weight[:, y:y + th, x:x + tw] += wt
-    return acc / weight
+
+    def run_chunk(_k, chunk):
+        return fn(torch.stack([frames[:, :, y:y + th, x:x + tw] for y, x in chunk]))
+
+    return _blend(run_chunk, h, w, tile, overlap, batch, frames.device)
+
+
+class StreamingTiledModel:
+    """A BVI-Mamba over the windows of one video, tile by tile, each frame's features computed once.
+
+    Call it with consecutive windows ``(T, C, H, W)`` (float, the model's range) and their
+    frame indices (``windows(..., indices=True)``); it returns ``(C, H, W)`` float32, equal to
+    ``tiled_apply(model, window, …)`` up to float rounding. Per batch of tiles it keeps the
+    :meth:`~marinesnow.models.bvimamba.BVIMamba.frame_features` of the frames of the current
+    window and drops those of frames that left it, so memory is bounded by ``T + 1`` frames'
+    features, whatever the video's length.
+    """
+
+    def __init__(self, model, tile: int, overlap: int, batch: int = 1):
+        self.model, self.tile, self.overlap, self.batch = model, tile, overlap, batch
+        self.cache: dict[int, dict[int, list[torch.Tensor]]] = {}  # frame index -> tile batch -> features
+        self.computed = 0  # frame-feature computations (per tile batch), for tests and logs
+
+    def __call__(self, window: torch.Tensor, indices) -> torch.Tensor:
+        indices = [int(i) for i in indices]
+        if len(indices) != window.shape[0]:
+            raise ValueError(f"{len(indices)} indices for a window of {window.shape[0]} frames")
+        keep = set(indices)
+        for j in [j for j in self.cache if j not in keep]:  # frames that left the window
+            del self.cache[j]
+        _, _, h, w = window.shape
+        th, tw = min(self.tile, h), min(self.tile, w)
+        centre = len(indices) // 2
+
+        def tiles(t, chunk):
+            return torch.stack([window[t, :, y:y + th, x:x + tw] for y, x in chunk])
+
+        def run_chunk(k, chunk):
+            feats = []
+            for t, j in enumerate(indices):
+                per_frame = self.cache.setdefault(j, {})
+                if k not in per_frame:
+                    per_frame[k] = self.model.frame_features(tiles(t, chunk))
+                    self.computed += 1
+                feats.append(per_frame[k])
+            return self.model.forward_features(feats, tiles(centre, chunk))
+
+        return _blend(run_chunk, h, w, self.tile, self.overlap, self.batch, window.device)
+
+
+def _keep_freed_memory() -> None:
+    """Ask glibc to keep freed memory for reuse instead of returning it to the system.
+
+    By default glibc hands every freed block above its mmap threshold (≤ 32 MB) back to the
+    kernel, so each of the model's large temporaries is paid for again in page faults on fresh
+    zeroed pages; on the CPU, keeping them (no mmap, a 1 GiB trim threshold) was measured
+    15-20% faster per tile. The peak memory is what it was; a no-op where libc is not glibc.
+    """
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+        M_TRIM_THRESHOLD, M_MMAP_MAX = -1, -4
+        libc.mallopt(M_MMAP_MAX, 0)
+        libc.mallopt(M_TRIM_THRESHOLD, 1 << 30)
+    except (OSError, AttributeError):
+        pass
 
 
 def model_method(name: str, spec: dict):
-    """The ``model`` enhancement method: a trained checkpoint, run tile by tile."""
+    """The ``model`` enhancement method: a trained checkpoint, run tile by tile.
+
+    ``cache`` (default true): reuse each frame's features across the windows it is part of
+    (:class:`StreamingTiledModel`); false runs the whole model on every window.
+    """
     from .enhance import Method
     from .models.checkpoint import load_model
 
     device = torch.device(spec.get("device") or ("cuda" if torch.cuda.is_available() else "cpu"))
+    if device.type == "cpu":
+        _keep_freed_memory()
     model = load_model(spec["checkpoint"], map_location=device).eval().to(device)
     t = int(getattr(model, "num_frames", spec.get("frames", 5)))
     tile, overlap, batch = int(spec.get("tile", 512)), int(spec.get("overlap", 32)), int(spec.get("batch", 4))
+    cache = bool(spec.get("cache", True))
     amp = device.type == "cuda"
     amp_dtype = torch.bfloat16 if amp and torch.cuda.is_bf16_supported() else torch.float16
+    stream = StreamingTiledModel(model, tile, overlap, batch) if cache else None
 
-    def run(window: np.ndarray) -> np.ndarray:
+    def run(window: np.ndarray, indices=None) -> np.ndarray:
         x = torch.from_numpy(window).to(device).permute(0, 3, 1, 2).float() / 127.5 - 1.0
         with torch.inference_mode(), torch.autocast(device.type, dtype=amp_dtype, enabled=amp):
-            y = tiled_apply(model, x, tile, overlap, batch)
+            if stream is not None and indices is not None:
+                y = stream(x, indices)
+            else:
+                y = tiled_apply(model, x, tile, overlap, batch)
         img = ((y.clamp(-1, 1) + 1.0) * 127.5).round().to(torch.uint8)
         return img.permute(1, 2, 0).cpu().numpy()
 
-    return Method(name, t, run)
+    return Method(name, t, run, indexed=stream is not None)
+
+
+def seam_step(diff: torch.Tensor, reference: torch.Tensor, tile: int, overlap: int) -> float:
+    """How visible the tile borders are: the largest step that tiling adds between neighbouring
+    columns (rows) inside an overlap, relative to the image's own typical step.
+
+    ``diff`` ``(C, H, W)`` is the tiled output minus the untiled ``reference``. Per border
+    between neighbouring tiles: the step of ``diff`` between neighbouring columns (rows),
+    averaged along the border, its largest value within the overlap; divided by the median
+    over the frame of the same step of ``reference``. A hard cut between two tiles whose
+    outputs differ shows there as one large step; feathering spreads it over the ramp.
+    """
+    worst = 0.0
+    for axis in (2, 1):
+        starts = tile_starts(diff.shape[axis], tile, overlap)
+        t = min(tile, diff.shape[axis])
+        other = tuple(d for d in (0, 1, 2) if d != axis)
+        step = diff.diff(dim=axis).abs().mean(dim=other)
+        typical = float(reference.diff(dim=axis).abs().mean(dim=other).median())
+        for a, b in zip(starts, starts[1:]):
+            worst = max(worst, float(step[b:a + t - 1].max()) / max(typical, 1e-12))
+    return worst
