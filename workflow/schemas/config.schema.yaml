@@ -496,7 +496,7 @@ properties:
         type: integer
         minimum: 1
         default: 1
-        description: GPUs; more than 1 runs one process per GPU under torchrun (DDP)
+        description: "GPUs (processes, with device cpu); more than 1 runs one process each under torchrun (DDP: nccl on cuda, gloo on cpu)"
       threads:
         type: integer
         minimum: 1
