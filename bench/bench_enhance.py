@@ -1,7 +1,9 @@
 """Enhancement speed and memory per method, at 640×360 and 2048×1080, on the CPU.
 
 For each method and resolution a fresh process enhances a generated lossless clip
-(textured frames with bright specks) and reports frames/s and its peak RSS; the peak is
+(textured frames with bright specks) and reports frames/s (wall clock, and per CPU second of
+the process: on a shared machine the second is what one dedicated core would give, with
+``--threads 1``) and its peak RSS; the peak is
 measured at two clip lengths to show it does not grow with the number of frames. The peer
 is `none` (decode + lossless encode only: the I/O floor). Prints one line per figure last.
 
@@ -14,6 +16,11 @@ model file (the speed does not depend on the weights; the line says which was us
     .venv/bin/python bench/bench_enhance.py [--frames 12] [--methods none,median_spatial,...]
         [--model-frames 3] [--checkpoint results/train/model.pt] [--no-model] [--model-peer]
         [--sizes 640x360,2048x1080] [--threads 1]
+    .venv/bin/python bench/bench_enhance.py --tiling [--checkpoint M] [--overlaps 32,64,128]
+
+``--tiling`` instead measures, for the model on a 640×360 window, how far its tiled output
+(tile ``--tile``) is from its untiled output (max and mean absolute difference, in the model's
+[-1, 1] range) and ``tiling.seam_step`` with feathering and with hard cuts between tiles.
 """
 
 from __future__ import annotations
@@ -36,8 +43,10 @@ torch.set_num_threads(threads)
 cv2.setNumThreads(threads)
 from marinesnow.enhance import enhance_sequence
 name, spec, src, out = sys.argv[1], json.loads(sys.argv[2]), sys.argv[3], sys.argv[4]
+cpu = lambda: sum(resource.getrusage(resource.RUSAGE_SELF)[:2])
+c0 = cpu()
 stats = enhance_sequence(name, spec, src, out, out + ".json", progress=False, stills=0)
-print(json.dumps({"fps": stats["fps_processed"], "frames": stats["frames"],
+print(json.dumps({"fps": stats["fps_processed"], "frames": stats["frames"], "cpu_fps": stats["frames"] / (cpu() - c0),
                   "rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
 """
 
@@ -88,6 +97,42 @@ def model_checkpoint(arg: str | None, tmp: Path) -> tuple[str, str]:
     return str(path), "freshly initialised tiny preset (no results/train/model.pt)"
 
 
+def tiling_report(ckpt: str, tile: int, overlaps: list[int]) -> list[str]:
+    import torch
+
+    from marinesnow import tiling
+    from marinesnow.models.checkpoint import load_model
+
+    def hard_cut(length, lo_edge, hi_edge, overlap):
+        w = np.ones(length, np.float32)
+        if lo_edge:
+            w[: overlap // 2] = 0
+        if hi_edge:
+            w[length - (overlap - overlap // 2):] = 0
+        return w
+
+    model = load_model(ckpt).eval()
+    g = torch.Generator().manual_seed(0)
+    base = torch.nn.functional.interpolate(torch.rand(1, 3, 25, 43, generator=g), size=(360, 640), mode="bicubic")[0]
+    x = (base + 0.03 * torch.randn(model.num_frames, 3, 360, 640, generator=g)).clamp(0, 1) * 2 - 1
+    lines = []
+    with torch.inference_mode():
+        full = model(x[None])[0]
+        for ov in overlaps:
+            d = tiling.tiled_apply(model, x, tile, ov, 1) - full
+            feathered = tiling.seam_step(d, full, tile, ov)
+            feather = tiling._ramp
+            tiling._ramp = hard_cut
+            try:
+                hard = tiling.seam_step(tiling.tiled_apply(model, x, tile, ov, 1) - full, full, tile, ov)
+            finally:
+                tiling._ramp = feather
+            lines.append(f"tiled vs untiled 640x360, tile {tile} overlap {ov}: max {d.abs().max():.2e} "
+                         f"mean {d.abs().mean():.2e} | seam step {feathered:.3f} | hard cuts: {hard:.3f}")
+            print(lines[-1], flush=True)
+    return lines
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=12)
@@ -100,7 +145,20 @@ def main() -> None:
     ap.add_argument("--overlap", type=int, default=32)
     ap.add_argument("--sizes", default="640x360,2048x1080")
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--tiling", action="store_true", help="tiled vs untiled output of the model, and seams")
+    ap.add_argument("--overlaps", default="32,64,128")
     args = ap.parse_args()
+    if args.tiling:
+        import torch
+
+        torch.set_num_threads(args.threads)
+        with tempfile.TemporaryDirectory() as tmp:
+            ckpt, what = model_checkpoint(args.checkpoint, Path(tmp))
+            print(f"model: {what}")
+            lines = tiling_report(ckpt, args.tile, [int(v) for v in args.overlaps.split(",")])
+        print()
+        print("\n".join(lines))
+        return
     specs = {m: ({}, args.frames) for m in args.methods.split(",") if m}
     if "median_spatial" in specs:
         specs["median_spatial"][0].update(k=5)
@@ -127,19 +185,21 @@ def main() -> None:
                 a = run(name, spec, clips[n], tmp / f"o_{name}_{w}.mkv", args.threads)
                 b = run(name, spec, clips[2 * n], tmp / f"p_{name}_{w}.mkv", args.threads)
                 res[name] = (a, b)
-                print(f"  {name:16s} {w}x{h}: {a['fps']:.3f} / {b['fps']:.3f} frames/s, peak RSS "
+                print(f"  {name:16s} {w}x{h}: {a['fps']:.3f} / {b['fps']:.3f} frames/s "
+                      f"({a['cpu_fps']:.3f} / {b['cpu_fps']:.3f} per CPU s), peak RSS "
                       f"{a['rss_mb']:.0f} MB ({a['frames']} frames) / {b['rss_mb']:.0f} MB ({b['frames']} frames)",
                       flush=True)
-            peer = res["none"][1]["fps"] if "none" in res else None
+            peer = res["none"][1]["cpu_fps"] if "none" in res else None
             for name, (a, b) in res.items():
-                fps = b["fps"]  # the longer clip: closer to the steady state
+                fps = b["cpu_fps"]  # the longer clip: closer to the steady state
                 ratio = f"{fps / peer:.4f}" if peer else "n/a"
-                lines.append(f"{name} {w}x{h}: {fps:.3f} frames/s | none (I/O floor): "
-                             f"{peer:.2f} frames/s | ratio {ratio} | peak RSS {a['rss_mb']:.0f} MB "
+                peer_s = f"{peer:.2f}" if peer else "n/a"
+                lines.append(f"{name} {w}x{h}: {fps:.3f} frames/CPU-s ({b['fps']:.3f} frames/s wall) | none (I/O "
+                             f"floor): {peer_s} frames/CPU-s | ratio {ratio} | peak RSS {a['rss_mb']:.0f} MB "
                              f"({a['frames']} frames) -> {b['rss_mb']:.0f} MB ({b['frames']} frames)")
             if "model" in res and "model_nocache" in res:
-                f1, f0 = res["model"][1]["fps"], res["model_nocache"][1]["fps"]
-                lines.append(f"model {w}x{h} feature cache: {f1:.3f} frames/s | without: {f0:.3f} frames/s | "
+                f1, f0 = res["model"][1]["cpu_fps"], res["model_nocache"][1]["cpu_fps"]
+                lines.append(f"model {w}x{h} feature cache: {f1:.3f} frames/CPU-s | without: {f0:.3f} | "
                              f"ratio {f1 / f0:.2f}x")
     print()
     print("\n".join(lines))

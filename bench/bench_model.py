@@ -6,6 +6,11 @@ alone. On a GPU: ``--device cuda --size 512`` (AMP bf16) and ``--scan mamba_ssm`
 installed; the peer there is the ``chunked`` scan.
 
     .venv/bin/python bench/bench_model.py [--size 256] [--repeats 3] [--device cpu] [--threads 1]
+    .venv/bin/python bench/bench_model.py --deform [--size 384]   # the DCN kernel alone, inference
+
+``--deform`` times the pure PyTorch modulated deformable convolution as the front end calls it
+at full resolution (tiny: 8 channels, 2 offset groups; paper: 16 channels, 8 groups; learned-
+sized offsets), ``deform_conv2d_torch`` against its plain peer ``deform_conv2d_simple``.
 
 CPU timings are medians in CPU seconds of this process (one torch thread by default);
 CUDA timings are wall seconds after a synchronise.
@@ -43,6 +48,33 @@ def step_time(model, x, y, opt, repeats: int, cuda: bool, amp: bool) -> float:
     return statistics.median(ts)
 
 
+def deform_bench(size: int, repeats: int) -> list[str]:
+    from marinesnow.models.deform import deform_conv2d_simple, deform_conv2d_torch
+
+    lines = []
+    g = torch.Generator().manual_seed(0)
+    for name, C, G in (("tiny", 8, 2), ("paper", 16, 8)):
+        x = torch.randn(1, C, size, size, generator=g)
+        off = torch.randn(1, 2 * G * 9, size, size, generator=g) * 1.5
+        mask = torch.rand(1, G * 9, size, size, generator=g)
+        w, b = torch.randn(C, C, 3, 3, generator=g), torch.randn(C, generator=g)
+        times = {}
+        with torch.inference_mode():
+            for fn in (deform_conv2d_simple, deform_conv2d_torch):
+                fn(x, off, w, b, 1, 1, 1, mask)
+                ts = []
+                for _ in range(repeats):
+                    t0 = time.process_time()
+                    fn(x, off, w, b, 1, 1, 1, mask)
+                    ts.append(time.process_time() - t0)
+                times[fn.__name__] = statistics.median(ts)
+        fast, simple = times["deform_conv2d_torch"], times["deform_conv2d_simple"]
+        print(f"DCN {name} 1x{C}x{size}x{size}, {G} groups: torch {fast * 1e3:.0f} ms, simple {simple * 1e3:.0f} ms")
+        lines.append(f"DCN {name} {size}²: deform_conv2d_torch {fast * 1e3:.0f} ms | deform_conv2d_simple "
+                     f"{simple * 1e3:.0f} ms | {simple / fast:.2f}x")
+    return lines
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--preset", default="paper")
@@ -54,8 +86,14 @@ def main() -> None:
     ap.add_argument("--scan", default="chunked")
     ap.add_argument("--peer-scan", default=None, help="also time the step with this scan back end")
     ap.add_argument("--no-amp", action="store_true")
+    ap.add_argument("--deform", action="store_true", help="time the DCN kernel alone (CPU, inference)")
     a = ap.parse_args()
     torch.set_num_threads(a.threads)
+    if a.deform:
+        lines = deform_bench(a.size, max(a.repeats, 5))
+        print("figure | peer | ratio")
+        print("\n".join(lines))
+        return
     cuda = a.device.startswith("cuda")
     amp = cuda and not a.no_amp
     torch.manual_seed(0)

@@ -190,7 +190,7 @@ def test_streaming_features_equal_window_by_window_and_are_computed_once():
     from marinesnow.tiling import StreamingTiledModel
 
     model = _tiny(depths=[1, 1], heads=[2, 2])
-    frames = [rng.integers(0, 256, (40, 72, 3), dtype=np.uint8) for _ in range(7)]
+    frames = [rng.integers(0, 256, (40, 72, 3), dtype=np.uint8) for _ in range(6)]
     stream = StreamingTiledModel(model, tile=32, overlap=8, batch=2)  # 2x3 tiles, 3 batches
     with torch.inference_mode():
         for idx, win in enhance.windows(iter(frames), 5, indices=True):
@@ -199,7 +199,13 @@ def test_streaming_features_equal_window_by_window_and_are_computed_once():
             want = tiled_apply(model, x, 32, 8, 2)
             assert (got - want).abs().max().item() < 1e-5
             assert set(stream.cache) == set(idx)  # frames that left the window are gone
-    assert stream.computed == 7 * 3  # each frame's features once per tile batch
+    assert stream.computed == 6 * 3  # each frame's features once per tile batch
+    # another video through the same stream: its frames are not mistaken for the cached ones
+    other = [f[::-1].copy() for f in frames[:2]]
+    with torch.inference_mode():
+        for idx, win in enhance.windows(iter(other), 5, indices=True):
+            x = torch.from_numpy(win).permute(0, 3, 1, 2).float() / 127.5 - 1.0
+            assert (stream(x, idx) - tiled_apply(model, x, 32, 8, 2)).abs().max().item() < 1e-5
 
 
 def test_model_method_with_and_without_feature_cache(tmp_path):

@@ -96,13 +96,15 @@ class StreamingTiledModel:
     frame indices (``windows(..., indices=True)``); it returns ``(C, H, W)`` float32, equal to
     ``tiled_apply(model, window, …)`` up to float rounding. Per batch of tiles it keeps the
     :meth:`~marinesnow.models.bvimamba.BVIMamba.frame_features` of the frames of the current
-    window and drops those of frames that left it, so memory is bounded by ``T + 1`` frames'
-    features, whatever the video's length.
+    window and drops those of frames that left it, so memory is bounded by ``T`` frames'
+    features, whatever the video's length. A cached frame whose pixels differ from the frame
+    now given under its index (another video through the same method) is computed afresh.
     """
 
     def __init__(self, model, tile: int, overlap: int, batch: int = 1):
         self.model, self.tile, self.overlap, self.batch = model, tile, overlap, batch
         self.cache: dict[int, dict[int, list[torch.Tensor]]] = {}  # frame index -> tile batch -> features
+        self.fingerprints: dict[int, tuple] = {}
         self.computed = 0  # frame-feature computations (per tile batch), for tests and logs
 
     def __call__(self, window: torch.Tensor, indices) -> torch.Tensor:
@@ -110,8 +112,14 @@ class StreamingTiledModel:
         if len(indices) != window.shape[0]:
             raise ValueError(f"{len(indices)} indices for a window of {window.shape[0]} frames")
         keep = set(indices)
-        for j in [j for j in self.cache if j not in keep]:  # frames that left the window
-            del self.cache[j]
+        for t, j in enumerate(indices):
+            fp = (tuple(window.shape[1:]), float(window[t].double().sum()))
+            if self.fingerprints.get(j) != fp:
+                self.cache.pop(j, None)
+                self.fingerprints[j] = fp
+        for j in [j for j in self.fingerprints if j not in keep]:  # frames that left the window
+            self.cache.pop(j, None)
+            del self.fingerprints[j]
         _, _, h, w = window.shape
         th, tw = min(self.tile, h), min(self.tile, w)
         centre = len(indices) // 2
