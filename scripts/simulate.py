@@ -1,9 +1,13 @@
 """Rule `simulate`: render one synthetic recording (see workflow/rules/simulate.smk)."""
 from pathlib import Path
 
+import cv2
+
 from marinesnow import logs
 from marinesnow.errors import exit_on_user_error
 from marinesnow.sim import simulate_recording
+
+cv2.setNumThreads(snakemake.threads)  # the rule's share of the cores, not all of them
 
 with exit_on_user_error(), logs.rule(snakemake) as log:
     out_dir = Path(snakemake.output.video).parent

@@ -31,6 +31,8 @@ rule simulate:
     wildcard_constraints:
         sim="|".join(map(re.escape, SIM_RECORDINGS)) or "NO_RECORDINGS",
     threads: 1
+    # the longest recording first: it is the critical path of the demo's first minute
+    priority: lambda wc: int(10 * float(SIM_RECORDINGS.get(wc.sim, {}).get("duration_s", 10)))
     resources:
         mem_mb=3000,
         runtime=30,
