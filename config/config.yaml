@@ -71,9 +71,9 @@ clean_clips:       # minimal-snow reference footage: the pseudo ground truth
 snow_clips:        # snowy footage with a static background: the source of the snow masks
   hover_a: {recording: hover_heavysnow, start: 0, end: 20, patches: auto}
 
-eval_sequences:    # enhanced and measured (5 s: the model runs at ~0.15 frames/s on 1 CPU core)
-  eval_heavy: {recording: eval_heavy, start: 0, end: 5}
-  eval_light: {recording: eval_light, start: 0, end: 5}
+eval_sequences:    # enhanced and measured (8 s: the tiny model runs at ~0.35 frames/s on 1 CPU core)
+  eval_heavy: {recording: eval_heavy, start: 0, end: 8}
+  eval_light: {recording: eval_light, start: 0, end: 8}
 
 # ---------------------------------------------------------------- snow masks
 masks:
@@ -122,7 +122,8 @@ enhance:
     median_spatial: {k: 5}
     median_adaptive: {max_k: 7}
     median_temporal: {k: 3, frames: 3}         # spatio-temporal median (Cyganek & Gongola 2018)
-    bvimamba: {kind: model, checkpoint: results/train/model.pt, tile: 384, overlap: 32, batch: 1}
+    # overlap 128: the tiles' edge effects (~30 px deep) fall where feathering gives them no weight
+    bvimamba: {kind: model, checkpoint: results/train/model.pt, tile: 384, overlap: 128, batch: 1}
     # bem: {kind: external, command: "python /opt/BEM/infer.py --input {input} --output {output}"}
   preview: true
   stills: 3
