@@ -57,19 +57,8 @@ def _out_size(size, k, s, p, d):
     return (size + 2 * p - d * (k - 1) - 1) // s + 1
 
 
-def deform_conv2d_torch(input, offset, weight, bias=None, stride=1, padding=0, dilation=1, mask=None):
-    """The pure PyTorch kernel (any device, autograd through ``grid_sample``).
-
-    Per offset group, one ``grid_sample`` of the group's channels at all ``kh·kw`` taps, the
-    mask multiplied in, and one matrix product accumulated into a pixel-major ``(B, P, C_out)``
-    result, which is returned as a channels-last ``(B, C_out, H_out, W_out)`` tensor. Compared
-    with :func:`deform_conv2d_simple` it never builds the ``(…, 2)`` grid by stacking (the input
-    is read transposed, so the offsets' own (Δy, Δx) order is ``grid_sample``'s (x, y) order and
-    each grid coordinate is one multiply-add into place, with a cached base), never
-    concatenates the groups' columns (for ``groups == 1``), and, without autograd, applies the
-    mask in place. 2.5-3x faster than the simple kernel at 384×384 on one CPU core
-    (``bench/bench_model.py --deform``).
-    """
+def _geometry(input, offset, weight, mask, stride, padding, dilation):
+    """The shapes both kernels work with, after checking that the operands agree."""
     sh, sw = _pair(stride)
     ph, pw = _pair(padding)
     dh, dw = _pair(dilation)
@@ -87,6 +76,24 @@ def deform_conv2d_torch(input, offset, weight, bias=None, stride=1, padding=0, d
         raise ValueError(f"{G} offset groups do not divide {C} input channels")
     if mask is not None and tuple(mask.shape) != (B, G * K, oh, ow):
         raise ValueError(f"mask must be ({B}, {G * K}, {oh}, {ow}), got {tuple(mask.shape)}")
+    return (sh, sw), (ph, pw), (dh, dw), (B, C, H, W), (cout, cg, kh, kw), K, groups, (oh, ow), G
+
+
+def deform_conv2d_torch(input, offset, weight, bias=None, stride=1, padding=0, dilation=1, mask=None):
+    """The pure PyTorch kernel (any device, autograd through ``grid_sample``).
+
+    Per offset group, one ``grid_sample`` of the group's channels at all ``kh·kw`` taps, the
+    mask multiplied in, and one matrix product accumulated into a pixel-major ``(B, P, C_out)``
+    result, which is returned as a channels-last ``(B, C_out, H_out, W_out)`` tensor. Compared
+    with :func:`deform_conv2d_simple` it never builds the ``(…, 2)`` grid by stacking (the input
+    is read transposed, so the offsets' own (Δy, Δx) order is ``grid_sample``'s (x, y) order and
+    each grid coordinate is one multiply-add into place, with a cached base), never
+    concatenates the groups' columns (for ``groups == 1``), and, without autograd, applies the
+    mask in place. 2.5-3x faster than the simple kernel at 384×384 on one CPU core
+    (``bench/bench_model.py --deform``).
+    """
+    (sh, sw), (ph, pw), (dh, dw), (B, C, H, W), (cout, cg, kh, kw), K, groups, (oh, ow), G = _geometry(
+        input, offset, weight, mask, stride, padding, dilation)
     P, Cgo = oh * ow, C // G
     dev, dt = input.device, input.dtype
 
@@ -147,23 +154,8 @@ def deform_conv2d_simple(input, offset, weight, bias=None, stride=1, padding=0, 
 
     Kept as the plain vectorised peer of :func:`deform_conv2d_torch` (tests, benchmarks).
     """
-    sh, sw = _pair(stride)
-    ph, pw = _pair(padding)
-    dh, dw = _pair(dilation)
-    B, C, H, W = input.shape
-    cout, cg, kh, kw = weight.shape
-    K = kh * kw
-    groups = C // cg
-    if cg * groups != C:
-        raise ValueError(f"weight expects {cg} input channels per group, which does not divide {C}")
-    oh, ow = _out_size(H, kh, sh, ph, dh), _out_size(W, kw, sw, pw, dw)
-    if offset.shape[0] != B or offset.shape[1] % (2 * K) or offset.shape[2:] != (oh, ow):
-        raise ValueError(f"offset must be (B={B}, 2·G·{K}, {oh}, {ow}), got {tuple(offset.shape)}")
-    G = offset.shape[1] // (2 * K)
-    if C % G:
-        raise ValueError(f"{G} offset groups do not divide {C} input channels")
-    if mask is not None and tuple(mask.shape) != (B, G * K, oh, ow):
-        raise ValueError(f"mask must be ({B}, {G * K}, {oh}, {ow}), got {tuple(mask.shape)}")
+    (sh, sw), (ph, pw), (dh, dw), (B, C, H, W), (cout, cg, kh, kw), K, groups, (oh, ow), G = _geometry(
+        input, offset, weight, mask, stride, padding, dilation)
 
     # Sampling positions in input pixels: (B, G, K, oh, ow) for rows and for columns.
     off = offset.reshape(B, G, K, 2, oh, ow)
