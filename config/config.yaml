@@ -122,8 +122,9 @@ enhance:
     median_spatial: {k: 5}
     median_adaptive: {max_k: 7}
     median_temporal: {k: 3, frames: 3}         # spatio-temporal median (Cyganek & Gongola 2018)
-    # overlap 128: the tiles' edge effects (~30 px deep) fall where feathering gives them no weight
-    bvimamba: {kind: model, checkpoint: results/train/model.pt, tile: 384, overlap: 128, batch: 1}
+    # overlap 192: a tile's edge effect (~40 px deep) falls where the feathering gives it no weight
+    # (its outer quarter), so tiled = untiled within 1e-4 (2e-5 measured); 2 tiles at 640x360
+    bvimamba: {kind: model, checkpoint: results/train/model.pt, tile: 448, overlap: 192, batch: 1}
     # bem: {kind: external, command: "python /opt/BEM/infer.py --input {input} --output {output}"}
   preview: true
   stills: 3

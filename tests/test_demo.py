@@ -52,5 +52,25 @@ def test_demo_report_answers_at_a_glance_in_chromium(demo, chromium):
     assert result.images >= 40 and shot.stat().st_size > 100_000
 
 
+def test_demo_model_tiled_equals_untiled(demo, one_torch_thread):
+    """The trained model, tile by tile as the demo config runs it, on a real 640x360 window
+    (larger than one tile): within 1e-4 of one untiled pass, i.e. no seams."""
+    import torch
+    import yaml
+
+    from marinesnow import tiling, video
+    from marinesnow.models.checkpoint import load_model
+
+    spec = yaml.safe_load((demo / "config" / "config.yaml").read_text())["enhance"]["methods"]["bvimamba"]
+    model = load_model(demo / "results" / "train" / "model.pt").eval()
+    frames = video.read_video(demo / "results" / "clips" / "eval" / "eval_heavy.mkv")[:model.num_frames]
+    x = torch.from_numpy(frames).permute(0, 3, 1, 2).float() / 127.5 - 1
+    assert x.shape[-1] > spec["tile"]
+    with torch.inference_mode():
+        full = model(x[None])[0]
+        tiled = tiling.tiled_apply(model, x, spec["tile"], spec["overlap"], 1)
+    assert (tiled - full).abs().max().item() <= 1e-4
+
+
 def test_demo_second_run_does_nothing(demo):
     assert planned_jobs(demo) == {}

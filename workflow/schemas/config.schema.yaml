@@ -540,7 +540,7 @@ properties:
             frames: {type: integer, minimum: 1, description: "temporal window of median_temporal (odd)"}
             checkpoint: {type: string, description: "model: the trained model.pt"}
             tile: {type: integer, minimum: 32, description: "model: tile size in pixels"}
-            overlap: {type: integer, minimum: 0, description: "model: tile overlap in pixels (128 recommended: a tile's edge effect reaches ~30 px in, and the feathering gives only the outer quarter no weight)"}
+            overlap: {type: integer, minimum: 0, description: "model: tile overlap in pixels (192 recommended: a tile's edge effect reaches ~40 px in, and the feathering gives its outer quarter no weight)"}
             batch: {type: integer, minimum: 1, description: "model: tiles per forward pass"}
             device: {type: string, description: "model: cpu, cuda, cuda:1 ... (default: cuda if available)"}
             command:
