@@ -103,14 +103,6 @@ def tiling_report(ckpt: str, tile: int, overlaps: list[int]) -> list[str]:
     from marinesnow import tiling
     from marinesnow.models.checkpoint import load_model
 
-    def hard_cut(length, lo_edge, hi_edge, overlap):
-        w = np.ones(length, np.float32)
-        if lo_edge:
-            w[: overlap // 2] = 0
-        if hi_edge:
-            w[length - (overlap - overlap // 2):] = 0
-        return w
-
     model = load_model(ckpt).eval()
     g = torch.Generator().manual_seed(0)
     base = torch.nn.functional.interpolate(torch.rand(1, 3, 25, 43, generator=g), size=(360, 640), mode="bicubic")[0]
@@ -121,12 +113,7 @@ def tiling_report(ckpt: str, tile: int, overlaps: list[int]) -> list[str]:
         for ov in overlaps:
             d = tiling.tiled_apply(model, x, tile, ov, 1) - full
             feathered = tiling.seam_step(d, full, tile, ov)
-            feather = tiling._ramp
-            tiling._ramp = hard_cut
-            try:
-                hard = tiling.seam_step(tiling.tiled_apply(model, x, tile, ov, 1) - full, full, tile, ov)
-            finally:
-                tiling._ramp = feather
+            hard = tiling.seam_step(tiling.tiled_apply(model, x, tile, ov, 1, feather=False) - full, full, tile, ov)
             lines.append(f"tiled vs untiled 640x360, tile {tile} overlap {ov}: max {d.abs().max():.2e} "
                          f"mean {d.abs().mean():.2e} | seam step {feathered:.3f} | hard cuts: {hard:.3f}")
             print(lines[-1], flush=True)

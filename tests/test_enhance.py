@@ -228,26 +228,14 @@ def test_model_method_with_and_without_feature_cache(tmp_path):
     assert np.abs(outs[True] - outs[False]).max() <= 1
 
 
-def _hard_cut(length, lo_edge, hi_edge, overlap):
-    """Blending weights with no feathering: each tile owns its half of an overlap outright."""
-    w = np.ones(length, np.float32)
-    if lo_edge:
-        w[: overlap // 2] = 0
-    if hi_edge:
-        w[length - (overlap - overlap // 2):] = 0
-    return w
-
-
-def _seams(fn, frames, tile, overlap, monkeypatch):
+def _seams(fn, frames, tile, overlap):
     """``seam_step`` of ``fn`` tiled with feathering and with hard cuts."""
     from marinesnow import tiling
 
     with torch.no_grad():
         full = fn(frames[None])[0]
         feathered = tiling.seam_step(tiled_apply(fn, frames, tile, overlap, 2) - full, full, tile, overlap)
-        with monkeypatch.context() as mp:
-            mp.setattr(tiling, "_ramp", _hard_cut)
-            hard = tiling.seam_step(tiled_apply(fn, frames, tile, overlap, 2) - full, full, tile, overlap)
+        hard = tiling.seam_step(tiled_apply(fn, frames, tile, overlap, 2, feather=False) - full, full, tile, overlap)
     return feathered, hard
 
 
@@ -258,7 +246,7 @@ def _textured(t, h, w, seed=0):
     return (base + 0.03 * torch.randn(t, 3, h, w, generator=g)).clamp(0, 1) * 2 - 1
 
 
-def test_feathering_spreads_the_hand_over_where_tiles_see_less_context(monkeypatch):
+def test_feathering_spreads_the_hand_over_where_tiles_see_less_context():
     # A model whose edge effect reaches past the overlap's dead quarter and its middle (a
     # zero-padded 41x41 box blur: tiles darken within 20 px of their edges, as the trained model
     # errs within ~40 px of a tile edge), so tiled differs from untiled near the borders.
@@ -268,12 +256,12 @@ def test_feathering_spreads_the_hand_over_where_tiles_see_less_context(monkeypat
     def fn(x):
         return blur(x.flatten(1, 2))
 
-    feathered, hard = _seams(fn, _textured(3, 90, 150), tile=64, overlap=32, monkeypatch=monkeypatch)
+    feathered, hard = _seams(fn, _textured(3, 90, 150), tile=64, overlap=32)
     assert hard > 1.5               # a hard cut: a step larger than the image's own (measured 2.5)
     assert feathered < 0.5 * hard   # feathering spreads it over the ramp (measured 0.89)
 
 
-def test_trained_model_tiles_without_seams(monkeypatch):
+def test_trained_model_tiles_without_seams():
     # Where a trained checkpoint exists (results/train/model.pt, or MARINESNOW_TEST_MODEL): at the
     # demo's tile 384 / overlap 32 on a 640x360 frame. A random-weight model cannot stand in: its
     # tiling error is pixel-scale noise (~1e-4), which has no seam to find.
@@ -285,6 +273,6 @@ def test_trained_model_tiles_without_seams(monkeypatch):
     if not path.exists():
         pytest.skip(f"no trained model at {path}")
     model = load_model(path).eval()
-    feathered, hard = _seams(model, _textured(5, 360, 640), tile=384, overlap=32, monkeypatch=monkeypatch)
+    feathered, hard = _seams(model, _textured(5, 360, 640), tile=384, overlap=32)
     # the demo model (300 steps): feathered 0.040, hard cut 0.115 of the image's typical step
     assert feathered < 0.07 < 0.09 < hard

@@ -27,8 +27,11 @@ def tile_starts(size: int, tile: int, overlap: int) -> list[int]:
     return [round(i * (size - tile) / (n - 1)) for i in range(n)] if n > 1 else [0]
 
 
-def _ramp(length: int, lo_edge: bool, hi_edge: bool, overlap: int) -> np.ndarray:
+def _ramp(length: int, lo_edge: bool, hi_edge: bool, overlap: int, feather: bool = True) -> np.ndarray:
     """1-D blending weights of one tile side by side with its neighbours.
+
+    ``feather=False`` gives hard cuts instead (each tile owns its half of an overlap outright):
+    the peer that the seam measurements compare feathering with.
 
     Along an edge shared with a neighbour, the outer quarter of the overlap gets weight 0
     (those pixels lack context beyond the tile), the middle half ramps linearly to 1, so
@@ -36,6 +39,12 @@ def _ramp(length: int, lo_edge: bool, hi_edge: bool, overlap: int) -> np.ndarray
     within a quarter of the overlap therefore gives exactly its untiled output.
     """
     w = np.ones(length, np.float32)
+    if not feather:
+        if lo_edge:
+            w[: overlap // 2] = 0
+        if hi_edge:
+            w[length - (overlap - overlap // 2):] = 0
+        return w
     margin = overlap // 4
     blend = max(1, overlap - 2 * margin)
     ramp = np.concatenate([np.zeros(margin, np.float32),
@@ -54,7 +63,7 @@ def tile_boxes(h: int, w: int, tile: int, overlap: int) -> tuple[list[tuple[int,
 
 
 def _blend(run_chunk: Callable[[int, list[tuple[int, int]]], torch.Tensor], h: int, w: int, tile: int,
-           overlap: int, batch: int, device) -> torch.Tensor:
+           overlap: int, batch: int, device, feather: bool = True) -> torch.Tensor:
     """Feathered blending of ``run_chunk(k, boxes)`` → ``(len(boxes), C_out, th, tw)`` over the
     ``k``-th batch of tiles; returns ``(C_out, h, w)`` float32."""
     boxes, th, tw = tile_boxes(h, w, tile, overlap)
@@ -66,8 +75,8 @@ def _blend(run_chunk: Callable[[int, list[tuple[int, int]]], torch.Tensor], h: i
         if acc is None:
             acc = torch.zeros((out.shape[1], h, w), dtype=torch.float32, device=device)
         for (y, x), o in zip(chunk, out):
-            wy = _ramp(th, y > 0, y + th < h, overlap)
-            wx = _ramp(tw, x > 0, x + tw < w, overlap)
+            wy = _ramp(th, y > 0, y + th < h, overlap, feather)
+            wx = _ramp(tw, x > 0, x + tw < w, overlap, feather)
             wt = torch.from_numpy(np.outer(wy, wx)).to(device)[None]
             acc[:, y:y + th, x:x + tw] += o * wt
             weight[:, y:y + th, x:x + tw] += wt
@@ -75,8 +84,9 @@ def _blend(run_chunk: Callable[[int, list[tuple[int, int]]], torch.Tensor], h: i
 
 
 def tiled_apply(fn: Callable[[torch.Tensor], torch.Tensor], frames: torch.Tensor, tile: int,
-                overlap: int, batch: int = 4) -> torch.Tensor:
+                overlap: int, batch: int = 4, feather: bool = True) -> torch.Tensor:
     """Apply ``fn`` to ``frames`` ``(T, C, H, W)`` tile by tile; return ``(C_out, H, W)`` float32.
+    ``feather=False``: hard cuts between tiles (for comparison only).
 
     ``fn`` takes ``(B, T, C, h, w)`` and returns ``(B, C_out, h, w)``.
     """
@@ -86,7 +96,7 @@ def tiled_apply(fn: Callable[[torch.Tensor], torch.Tensor], frames: torch.Tensor
     def run_chunk(_k, chunk):
         return fn(torch.stack([frames[:, :, y:y + th, x:x + tw] for y, x in chunk]))
 
-    return _blend(run_chunk, h, w, tile, overlap, batch, frames.device)
+    return _blend(run_chunk, h, w, tile, overlap, batch, frames.device, feather)
 
 
 class StreamingTiledModel:
