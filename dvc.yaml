@@ -4,7 +4,9 @@
 #   --allowed-rules restricts the run to the phase's own rules, so the outputs of earlier
 #   phases are plain inputs, never rebuilt by Snakemake whatever their mtimes (DVC checkouts
 #   and pulls write them in any order) or whether .snakemake/ metadata exists (a fresh clone).
-# DVC decides what is stale (deps, params from config/config.yaml, the code a phase runs),
+# DVC decides what is stale (deps, params from config/config.yaml, the code a phase runs: the
+# stage's subpackage, the subpackages it imports and the shared modules; tests/test_package.py
+# walks each script's imports and fails when one is not covered),
 # deletes a stale stage's outs and runs it; Snakemake then rebuilds all of that phase.
 # `snakemake` must be on PATH (. .venv/bin/activate). Run `dvc repro`, commit dvc.lock.
 # The simulate stage renders the built-in demo footage; with your own recordings, delete it
@@ -15,8 +17,14 @@ stages:
     cmd: snakemake phase_simulate --allowed-rules simulate phase_simulate
     deps:
       - workflow/rules/simulate.smk
-      - scripts/simulate.py
+      - workflow/scripts/simulate.py
       - src/marinesnow/sim
+      - src/marinesnow/clips
+      - src/marinesnow/__init__.py
+      - src/marinesnow/config.py
+      - src/marinesnow/errors.py
+      - src/marinesnow/logs.py
+      - src/marinesnow/outputs.py
     params:
       - config/config.yaml:
           - simulate
@@ -29,10 +37,13 @@ stages:
     deps:
       - resources/demo
       - workflow/rules/clips.smk
-      - scripts/extract_clip.py
-      - src/marinesnow/video.py
-      - src/marinesnow/timecode.py
+      - workflow/scripts/extract_clip.py
+      - src/marinesnow/clips
+      - src/marinesnow/__init__.py
       - src/marinesnow/config.py
+      - src/marinesnow/errors.py
+      - src/marinesnow/logs.py
+      - src/marinesnow/outputs.py
     params:
       - config/config.yaml:
           - recordings
@@ -49,11 +60,14 @@ stages:
     deps:
       - results/clips/snow
       - workflow/rules/masks.smk
-      - scripts/masks.py
-      - src/marinesnow/masks.py
-      - src/marinesnow/median.py
-      - src/marinesnow/patches.py
-      - src/marinesnow/video.py
+      - workflow/scripts/masks.py
+      - src/marinesnow/masks
+      - src/marinesnow/clips
+      - src/marinesnow/__init__.py
+      - src/marinesnow/config.py
+      - src/marinesnow/errors.py
+      - src/marinesnow/logs.py
+      - src/marinesnow/outputs.py
     params:
       - config/config.yaml:
           - masks
@@ -68,12 +82,15 @@ stages:
       - results/clips/clean
       - results/masks
       - workflow/rules/dataset.smk
-      - scripts/manifest.py
-      - scripts/store.py
-      - src/marinesnow/manifest.py
-      - src/marinesnow/compose.py
-      - src/marinesnow/store.py
-      - src/marinesnow/video.py
+      - workflow/scripts/manifest.py
+      - workflow/scripts/store.py
+      - src/marinesnow/dataset
+      - src/marinesnow/clips
+      - src/marinesnow/__init__.py
+      - src/marinesnow/config.py
+      - src/marinesnow/errors.py
+      - src/marinesnow/logs.py
+      - src/marinesnow/outputs.py
     params:
       - config/config.yaml:
           - dataset
@@ -97,13 +114,18 @@ stages:
       - results/store
       - results/masks
       - workflow/rules/train.smk
-      - scripts/train.py
-      - src/marinesnow/train.py
+      - workflow/scripts/train.py
+      - src/marinesnow/train
       - src/marinesnow/models
-      - src/marinesnow/data.py
-      - src/marinesnow/compose.py
-      - src/marinesnow/store.py
+      - src/marinesnow/dataset
+      - src/marinesnow/clips
+      - src/marinesnow/metrics/__init__.py
       - src/marinesnow/metrics/groundtruth.py
+      - src/marinesnow/__init__.py
+      - src/marinesnow/config.py
+      - src/marinesnow/errors.py
+      - src/marinesnow/logs.py
+      - src/marinesnow/outputs.py
     params:
       - config/config.yaml:
           - train
@@ -126,12 +148,15 @@ stages:
       - results/clips/eval
       - results/train/model.pt
       - workflow/rules/enhance.smk
-      - scripts/enhance.py
-      - src/marinesnow/enhance.py
-      - src/marinesnow/baselines.py
-      - src/marinesnow/tiling.py
+      - workflow/scripts/enhance.py
+      - src/marinesnow/enhance
       - src/marinesnow/models
-      - src/marinesnow/video.py
+      - src/marinesnow/clips
+      - src/marinesnow/__init__.py
+      - src/marinesnow/config.py
+      - src/marinesnow/errors.py
+      - src/marinesnow/logs.py
+      - src/marinesnow/outputs.py
     params:
       - config/config.yaml:
           - enhance
@@ -147,10 +172,15 @@ stages:
       - results/enhanced
       - workflow/rules/metrics.smk
       - workflow/rules/phases.smk
-      - scripts/metrics.py
-      - scripts/metrics_summary.py
+      - workflow/scripts/metrics.py
+      - workflow/scripts/metrics_summary.py
       - src/marinesnow/metrics
-      - src/marinesnow/video.py
+      - src/marinesnow/clips
+      - src/marinesnow/__init__.py
+      - src/marinesnow/config.py
+      - src/marinesnow/errors.py
+      - src/marinesnow/logs.py
+      - src/marinesnow/outputs.py
     params:
       - config/config.yaml:
           - metrics
@@ -186,8 +216,19 @@ stages:
       - results/benchmarks/metrics
       - results/benchmarks/metrics_summary.tsv
       - workflow/rules/report.smk
-      - scripts/report.py
+      - workflow/scripts/report.py
       - src/marinesnow/report
+      - src/marinesnow/clips
+      - src/marinesnow/dataset/__init__.py
+      - src/marinesnow/dataset/compose.py
+      - src/marinesnow/metrics
+      - src/marinesnow/train/__init__.py
+      - src/marinesnow/train/log.py
+      - src/marinesnow/__init__.py
+      - src/marinesnow/config.py
+      - src/marinesnow/errors.py
+      - src/marinesnow/logs.py
+      - src/marinesnow/outputs.py
     params:
       - config/config.yaml:    # the report shows the whole config (provenance)
     outs:

@@ -23,10 +23,10 @@ import cv2
 import numpy as np
 import torch
 
-from marinesnow.compose import ClipMeta
-from marinesnow.data import PairDataset
-from marinesnow.manifest import DatasetSpec, manifest_tables, plan_dataset
-from marinesnow.video import read_frames, write_video
+from marinesnow.clips.video import read_frames, write_video
+from marinesnow.dataset.compose import ClipMeta
+from marinesnow.dataset.manifest import DatasetSpec, manifest_tables, plan_dataset
+from marinesnow.dataset.pairs import PairDataset
 
 
 def rate(fn, items: int, repeats: int = 3) -> float:
@@ -100,7 +100,7 @@ def main() -> None:
 
     def decoded(k):
         for _ in range(k):
-            for f in read_frames(clip, Fraction(3, 10), Fraction(8, 10)):
+            for _f in read_frames(clip, Fraction(3, 10), Fraction(8, 10)):
                 pass
 
     r_dec = rate(decoded, max(5, a.items // 20), repeats=1)

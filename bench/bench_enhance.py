@@ -41,7 +41,7 @@ import cv2, torch
 threads = int(os.environ.get("BENCH_THREADS", "1"))
 torch.set_num_threads(threads)
 cv2.setNumThreads(threads)
-from marinesnow.enhance import enhance_sequence
+from marinesnow.enhance.sequence import enhance_sequence
 name, spec, src, out = sys.argv[1], json.loads(sys.argv[2]), sys.argv[3], sys.argv[4]
 cpu = lambda: sum(resource.getrusage(resource.RUSAGE_SELF)[:2])
 c0 = cpu()
@@ -52,7 +52,7 @@ print(json.dumps({"fps": stats["fps_processed"], "frames": stats["frames"], "cpu
 
 
 def make_clip(path: Path, n: int, w: int, h: int, seed: int = 0) -> Path:
-    from marinesnow.video import write_video
+    from marinesnow.clips.video import write_video
 
     rng = np.random.default_rng(seed)
     base = (rng.random((h // 8 + 1, w // 8 + 1, 3)) * 200).astype(np.float32)
@@ -60,7 +60,7 @@ def make_clip(path: Path, n: int, w: int, h: int, seed: int = 0) -> Path:
     base = cv2.resize(base, (w, h), interpolation=cv2.INTER_CUBIC)
 
     def frames():
-        for i in range(n):
+        for _i in range(n):
             f = base + rng.normal(0, 4, base.shape)
             ys, xs = rng.integers(0, h, 300), rng.integers(0, w, 300)
             for y, x in zip(ys, xs):
@@ -100,7 +100,7 @@ def model_checkpoint(arg: str | None, tmp: Path) -> tuple[str, str]:
 def tiling_report(ckpt: str, tile: int, overlaps: list[int]) -> list[str]:
     import torch
 
-    from marinesnow import tiling
+    from marinesnow.enhance import tiling
     from marinesnow.models.checkpoint import load_model
 
     model = load_model(ckpt).eval()

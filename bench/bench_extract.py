@@ -25,7 +25,8 @@ from pathlib import Path
 
 import imageio_ffmpeg
 
-from marinesnow.video import extract_clip, probe, read_frames
+from marinesnow.clips.extract import extract_clip
+from marinesnow.clips.video import probe, read_frames
 
 FFMPEG = imageio_ffmpeg.get_ffmpeg_exe()
 

@@ -21,7 +21,7 @@ import time
 
 import numpy as np
 
-from marinesnow.median import median_bounds, median_frame
+from marinesnow.masks.median import median_bounds, median_frame
 
 
 def timed(fn, repeats: int) -> float:

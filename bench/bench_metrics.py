@@ -79,7 +79,7 @@ def main() -> None:
             clean = ev.evaluate(gt["clean"], Path(tmp) / "clean", opts, gt_files=gt)["metrics"]
         peer = None
         if not args.no_peer:
-            from marinesnow.video import read_video
+            from marinesnow.clips.video import read_video
 
             images = read_video(video)
             idx = ev._sfm_indices(len(images), opts.sfm_stride, opts.sfm_max_images)

@@ -34,9 +34,8 @@ import cv2
 import numpy as np
 import yaml
 
-from marinesnow.sim import Recording, resolve_spec
-from marinesnow.sim import raycast
-from marinesnow.video import VideoWriter
+from marinesnow.clips.video import VideoWriter
+from marinesnow.sim import Recording, raycast, resolve_spec
 
 REPO = Path(__file__).resolve().parents[1]
 TARGET_S = 90.0  # issue 3: the whole demo set in at most 90 s on the 2-core machine

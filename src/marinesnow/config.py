@@ -1,12 +1,17 @@
-"""The workflow configuration: schema validation with one-line errors, and the clip tables.
+"""The workflow configuration: the schema, its defaults, one-line errors, and the clip tables.
 
-The schema (``workflow/schemas/config.schema.yaml``) is the single description of every key.
-:func:`check_config` reports the first problem as ``<config file>: key 'a.b.c': <reason>``;
-the Snakefile then calls ``snakemake.utils.validate`` to fill in the defaults.
+The schema (``workflow/schemas/config.schema.yaml``) is the single description of every key and
+the ONE source of defaults: the workflow (``common.smk``) and every CLI fill a config, or one of
+its sections, with :func:`fill_defaults` / :func:`section`, and the dataclasses that carry a
+section (:class:`marinesnow.train.config.TrainConfig`, the enhancement methods' settings) take
+their defaults from here. :func:`check_config` reports the first problem as
+``<config file>: key 'a.b.c': <reason>``.
 """
 
 from __future__ import annotations
 
+import copy
+import functools
 import hashlib
 import json
 from dataclasses import dataclass
@@ -16,8 +21,11 @@ from pathlib import Path
 import jsonschema
 import yaml
 
+from .clips.timecode import parse_time
 from .errors import UserError
-from .timecode import parse_time
+
+#: the config's JSON schema (a workflow file: this package is installed editable from the repository)
+SCHEMA_PATH = Path(__file__).resolve().parents[2] / "workflow" / "schemas" / "config.schema.yaml"
 
 #: config section -> clip kind (the folder under results/clips/)
 CLIP_SECTIONS = {"clean_clips": "clean", "snow_clips": "snow", "eval_sequences": "eval"}
@@ -58,17 +66,93 @@ def load_yaml(path: str | Path) -> dict:
     return data
 
 
+@functools.cache
+def _schema_text() -> str:
+    return SCHEMA_PATH.read_text()
+
+
+def schema() -> dict:
+    """The config schema (a fresh copy: callers may change it)."""
+    return yaml.safe_load(_schema_text())
+
+
+def _with_defaults(cls):
+    """A validator class that also fills in every ``default`` of ``properties`` it passes
+    (jsonschema's documented recipe, as ``snakemake.utils.validate`` does)."""
+    validate_properties = cls.VALIDATORS["properties"]
+
+    def fill(validator, properties, instance, sch):
+        if isinstance(instance, dict):
+            for name, sub in properties.items():
+                if isinstance(sub, dict) and "default" in sub:
+                    instance.setdefault(name, copy.deepcopy(sub["default"]))
+        yield from validate_properties(validator, properties, instance, sch)
+
+    return jsonschema.validators.extend(cls, {"properties": fill})
+
+
+_Filler = _with_defaults(jsonschema.Draft202012Validator)
+
+
+def _check(instance, sub: dict, where: str, prefix: list) -> None:
+    err = jsonschema.exceptions.best_match(jsonschema.Draft202012Validator(sub).iter_errors(instance))
+    if err is not None:
+        path = prefix + list(err.absolute_path)
+        if err.validator == "propertyNames":
+            path = path + [err.instance]
+        raise UserError(where, f"key '{_key(path)}': {reason(err)}")
+
+
+def fill_defaults(config: dict, where: str = "config") -> dict:
+    """Validate ``config`` (changed in place and returned) and fill in the schema's defaults."""
+    sch = schema()
+    _check(config, sch, where, [])
+    _Filler(sch).validate(config)
+    return config
+
+
+def sub_schema(*keys: str) -> dict:
+    """The schema of ``config[keys[0]][keys[1]]...`` (``$defs`` kept, for its references)."""
+    sch = schema()
+    sub = sch
+    for k in keys:
+        sub = sub["$defs"][k] if k.startswith("#") else sub["properties"][k]
+    return {**sub, "$defs": sch.get("$defs", {})}
+
+
+def section(name: str, values: dict | None = None, where: str | None = None) -> dict:
+    """The config section ``name``: ``values`` (not changed) validated, the defaults filled in.
+
+    ``section("train")`` is the default training recipe, exactly what the workflow runs
+    when the config does not set a key.
+    """
+    values = copy.deepcopy(values) if values is not None else {}
+    sub = sub_schema(name)
+    _check(values, sub, where or "config", [name])
+    _Filler(sub).validate(values)
+    return values
+
+
+def defaults_of(sub: dict) -> dict:
+    """``{key: default}`` of the properties of a (sub-)schema that have one."""
+    return {k: copy.deepcopy(v["default"]) for k, v in sub.get("properties", {}).items()
+            if isinstance(v, dict) and "default" in v}
+
+
 def _key(path) -> str:
     return ".".join(str(p) for p in path) or "(top level)"
 
 
-def _reason(err: jsonschema.ValidationError) -> str:
+def reason(err: jsonschema.ValidationError) -> str:
+    """One line saying why a value is not valid (for a key the caller names)."""
     v = err.validator
     if v == "additionalProperties":
         extra = sorted(set(err.instance) - set(err.schema.get("properties", {})))
         return f"unknown key(s) {', '.join(map(repr, extra))} (allowed: {', '.join(err.schema.get('properties', {}))})"
     if v == "required":
         return err.message.replace(" is a required property", " is required")
+    if v == "not" and err.schema.get("description"):
+        return f"{err.instance!r} is not valid: expected {err.schema['description']}"
     if v == "oneOf" and err.schema.get("description"):
         return f"{err.instance!r} is not valid: expected {err.schema['description']}"
     if v == "propertyNames":
@@ -78,21 +162,21 @@ def _reason(err: jsonschema.ValidationError) -> str:
     return err.message
 
 
-def check_config(config: dict, schema_path: str | Path, source: str = "config") -> None:
+def check_config(config: dict, schema_path: str | Path | None = None, source: str = "config") -> None:
     """Raise :class:`UserError` ``<source>: key 'x.y': <reason>`` for the first problem found.
 
     Checks the JSON schema first, then what a schema cannot say: clips name recordings that
     exist, times parse and ``start < end``, frame folders have an fps.
     """
-    schema = yaml.safe_load(Path(schema_path).read_text())
-    validator = jsonschema.Draft202012Validator(schema)
+    sch = yaml.safe_load(Path(schema_path).read_text()) if schema_path is not None else schema()
+    validator = jsonschema.Draft202012Validator(sch)
     err = jsonschema.exceptions.best_match(validator.iter_errors(config))
     if err is not None:
         # For oneOf/anyOf the deepest context error is usually the useful one.
         path = list(err.absolute_path)
         if err.validator == "propertyNames":
             path = path + [err.instance]
-        raise UserError(source, f"key '{_key(path)}': {_reason(err)}")
+        raise UserError(source, f"key '{_key(path)}': {reason(err)}")
     recordings = config.get("recordings", {})
     for rid, rec in recordings.items():
         p = Path(rec["path"])

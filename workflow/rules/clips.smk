@@ -28,7 +28,7 @@ rule clips:
         mem_mb=2000,
         runtime=30,
     script:
-        "../../scripts/extract_clip.py"
+        "../scripts/extract_clip.py"
 
 
 REPORT_SECTIONS["clips"] = clip_outputs() + [f"{c.stem}.json" for c in CLIPS.values()]

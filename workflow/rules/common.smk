@@ -4,6 +4,7 @@ import sys
 from snakemake.utils import validate
 
 from marinesnow import config as msconfig
+from marinesnow.enhance.registry import method_settings
 from marinesnow.errors import UserError
 
 CONFIG_SOURCE = workflow.configfiles[-1] if workflow.configfiles else "config"
@@ -12,9 +13,11 @@ SCHEMA = "../schemas/config.schema.yaml"
 # One clear line naming the key and the reason, instead of a schema dump.
 try:
     msconfig.check_config(config, workflow.source_path(SCHEMA), source=CONFIG_SOURCE)
+    validate(config, SCHEMA)  # fills in the schema's defaults
+    for _m, _spec in config["enhance"]["methods"].items():
+        method_settings(_m, _spec, where=f"{CONFIG_SOURCE}: key enhance.methods.{_m}")
 except UserError as err:
     sys.exit(f"marinesnow: config error: {err}")
-validate(config, SCHEMA)  # fills in the schema's defaults
 
 CLIPS = {(c.kind, c.id): c for c in msconfig.clips(config)}
 CLIP_KINDS = sorted({kind for kind, _ in CLIPS} | set(msconfig.CLIP_SECTIONS.values()))

@@ -37,7 +37,7 @@ rule frame_store:
         mem_mb=1000,
         runtime=30,
     script:
-        "../../scripts/store.py"
+        "../scripts/store.py"
 
 
 def _dataset_plan():
@@ -74,7 +74,7 @@ rule manifest:
         mem_mb=1000,
         runtime=10,
     script:
-        "../../scripts/manifest.py"
+        "../scripts/manifest.py"
 
 
 rule dataset:
@@ -102,7 +102,7 @@ rule materialize:
         mem_mb=2000,
         runtime=60,
     script:
-        "../../scripts/materialize.py"
+        "../scripts/materialize.py"
 
 
 # A dataset needs clean clips and snow clips; configs without either (e.g. evaluation only)

@@ -1,17 +1,22 @@
 # Stage: enhance every evaluation sequence with every configured method.
 
 ENHANCE = config["enhance"]
-METHODS = ENHANCE["methods"]
+# every method's settings checked against its kind's schema, defaults filled in (the same
+# settings `marinesnow enhance --set` builds)
+METHODS = {m: method_settings(m, spec) for m, spec in ENHANCE["methods"].items()}
+for _spec in METHODS.values():
+    if _spec["kind"] == "model":
+        _spec.setdefault("checkpoint", "results/train/model.pt")  # the train rule's model
 
 
 def method_kind(method):
-    return METHODS[method].get("kind", method)
+    return METHODS[method]["kind"]
 
 
 def enhance_inputs(wildcards):
     inputs = {"video": f"results/clips/eval/{wildcards.sequence}.mkv"}
     if method_kind(wildcards.method) == "model":
-        inputs["checkpoint"] = METHODS[wildcards.method].get("checkpoint", "results/train/model.pt")
+        inputs["checkpoint"] = METHODS[wildcards.method]["checkpoint"]
     return inputs
 
 
@@ -36,7 +41,7 @@ rule enhance:
     output:
         **_enhance_outputs(),
     params:
-        method=lambda wc: {"kind": method_kind(wc.method), **METHODS[wc.method]},
+        method=lambda wc: METHODS[wc.method],
         stills=ENHANCE["stills"],
     log:
         "results/logs/enhance/{method}/{sequence}.log",
@@ -53,7 +58,7 @@ rule enhance:
         gpu=lambda wc: int(method_kind(wc.method) == "model"
                            and str(METHODS[wc.method].get("device", "")).startswith("cuda")),
     script:
-        "../../scripts/enhance.py"
+        "../scripts/enhance.py"
 
 
 REPORT_SECTIONS["enhance"] = [f.replace(".mkv", ".json") for f in enhanced_videos()]

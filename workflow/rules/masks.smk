@@ -32,4 +32,4 @@ rule masks:
         mem_mb=config["masks"]["memory_mb"] + 1500,
         runtime=60,
     script:
-        "../../scripts/masks.py"
+        "../scripts/masks.py"

@@ -73,7 +73,7 @@ rule metrics:
         mem_mb=6000,
         runtime=30,
     script:
-        "../../scripts/metrics.py"
+        "../scripts/metrics.py"
 
 
 rule metrics_summary:
@@ -90,7 +90,7 @@ rule metrics_summary:
         mem_mb=1000,
         runtime=5,
     script:
-        "../../scripts/metrics_summary.py"
+        "../scripts/metrics_summary.py"
 
 
 REPORT_SECTIONS["summary"] = ["results/metrics/summary.json"]

@@ -17,4 +17,4 @@ rule report:
         mem_mb=2000,
         runtime=10,
     script:
-        "../../scripts/report.py"
+        "../scripts/report.py"

@@ -37,4 +37,4 @@ rule simulate:
         mem_mb=3000,
         runtime=30,
     script:
-        "../../scripts/simulate.py"
+        "../scripts/simulate.py"

@@ -18,10 +18,8 @@ rule train:
         log_csv="results/train/log.csv",
         summary="results/train/summary.json",
     params:
-        train=TRAIN,
-        augment=config["dataset"]["augment"],
-        val_patch=TRAIN["val_patch"] or config["dataset"]["test_crop"],
-        seed=config["seed"] if TRAIN["seed"] is None else TRAIN["seed"],
+        # what TrainConfig.from_config reads (marinesnow train --config reads the same)
+        doc={"train": TRAIN, "dataset": config["dataset"], "seed": config["seed"]},
         out_dir="results/train",
     log:
         "results/logs/train/train.log",
@@ -33,7 +31,7 @@ rule train:
         runtime=TRAIN["runtime"],
         gpu=TRAIN_GPU,
     script:
-        "../../scripts/train.py"
+        "../scripts/train.py"
 
 
 if HAS_DATASET:

@@ -32,6 +32,71 @@ $defs:
     minItems: 4
     maxItems: 4
 
+  odd:
+    description: an odd integer of at least 3
+    type: integer
+    minimum: 3
+    not: {multipleOf: 2}
+  # The settings of each enhancement method kind, with their defaults: the workflow
+  # (enhance.methods.ID) and `marinesnow enhance --set KEY=VALUE` are both checked here.
+  methods:
+    none:
+      type: object
+      additionalProperties: false
+      properties:
+        kind: {const: none}
+    median_spatial:
+      type: object
+      additionalProperties: false
+      properties:
+        kind: {const: median_spatial}
+        k: {$ref: "#/$defs/odd", default: 3, description: "window size (odd) of the median"}
+    median_adaptive:
+      type: object
+      additionalProperties: false
+      properties:
+        kind: {const: median_adaptive}
+        max_k: {$ref: "#/$defs/odd", default: 7, description: "largest window (odd) of the adaptive median"}
+    median_temporal:
+      type: object
+      additionalProperties: false
+      properties:
+        kind: {const: median_temporal}
+        k: {$ref: "#/$defs/odd", default: 3, description: "spatial window size (odd)"}
+        frames:
+          type: integer
+          minimum: 1
+          not: {multipleOf: 2}
+          default: 3
+          description: "an odd number of frames: the temporal window, centred on the enhanced frame"
+    model:
+      type: object
+      additionalProperties: false
+      properties:
+        kind: {const: model}
+        checkpoint: {type: string, description: "the trained model.pt (in the workflow: results/train/model.pt unless set)"}
+        tile: {type: integer, minimum: 32, default: 448, description: "tile size in pixels"}
+        overlap:
+          type: integer
+          minimum: 0
+          default: 192
+          description: >
+            tile overlap in pixels, smaller than the tile. 192: a tile's edge effect reaches
+            ~40 px in and the feathering gives its outer quarter no weight, so tiled equals
+            untiled within 1e-4 (at 32 it was measured 0.29 off)
+        batch: {type: integer, minimum: 1, default: 1, description: "tiles per forward pass"}
+        cache: {type: boolean, default: true, description: "reuse each frame's features across the windows it is in"}
+        device: {type: string, pattern: '^(cpu|cuda(:\d+)?)$', description: "cpu, cuda, cuda:1 ... (default: cuda if available)"}
+    external:
+      type: object
+      additionalProperties: false
+      required: [command]
+      properties:
+        kind: {const: external}
+        command:
+          type: string
+          description: "shell command with {input} and {output} placeholders (filled in shell-quoted)"
+
 properties:
   seed:
     type: integer
@@ -530,22 +595,10 @@ properties:
         minProperties: 1
         propertyNames: {$ref: "#/$defs/id"}
         additionalProperties:
+          description: "the settings of one method: 'kind' (default: the method's id) and that kind's keys ($defs.methods)"
           type: object
-          additionalProperties: false
           properties:
-            kind:
-              enum: [none, median_spatial, median_adaptive, median_temporal, model, external]
-            k: {type: integer, minimum: 3, description: "window size (odd) of the median filters"}
-            max_k: {type: integer, minimum: 3, description: "largest window of median_adaptive (odd)"}
-            frames: {type: integer, minimum: 1, description: "temporal window of median_temporal (odd)"}
-            checkpoint: {type: string, description: "model: the trained model.pt"}
-            tile: {type: integer, minimum: 32, description: "model: tile size in pixels"}
-            overlap: {type: integer, minimum: 0, description: "model: tile overlap in pixels (192 recommended: a tile's edge effect reaches ~40 px in, and the feathering gives its outer quarter no weight)"}
-            batch: {type: integer, minimum: 1, description: "model: tiles per forward pass"}
-            device: {type: string, description: "model: cpu, cuda, cuda:1 ... (default: cuda if available)"}
-            command:
-              type: string
-              description: "external: shell command with {input} and {output} placeholders"
+            kind: {enum: [none, median_spatial, median_adaptive, median_temporal, model, external]}
       preview:
         type: boolean
         default: true

@@ -353,7 +353,7 @@ def write_ply(path, pcd) -> None:
     Written here rather than by open3d, which refuses an empty cloud: an enhancement that
     leaves nothing to reconstruct must still produce its (empty) ``.ply``.
     """
-    from ..video import atomic_output
+    from ..outputs import atomic_output
 
     pts = np.asarray(pcd.points, np.float32).reshape(-1, 3)
     if pcd.has_colors():

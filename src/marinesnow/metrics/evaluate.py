@@ -29,12 +29,14 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import config as msconfig
+from ..clips.video import probe, read_frames
 from ..errors import UserError
-from ..video import atomic_output, probe, read_frames, write_json
-from . import dense as dense_mod
-from . import features as feat_mod
-from . import groundtruth as gt_mod
-from . import sfm as sfm_mod
+from ..metrics import dense as dense_mod
+from ..metrics import features as feat_mod
+from ..metrics import groundtruth as gt_mod
+from ..metrics import sfm as sfm_mod
+from ..outputs import atomic_output, write_json
 from .trajectory import Trajectory, read_trajectory, write_tum
 
 log = logging.getLogger("marinesnow.metrics")
@@ -56,7 +58,7 @@ class GroundTruthOptions:
 
 @dataclass(frozen=True)
 class MetricsOptions:
-    """The whole ``metrics`` config section (defaults = ``config/config.yaml``).
+    """The whole ``metrics`` config section (defaults: the schema's; a test checks they agree).
 
     ``max_frames``: use at most this many frames of a sequence (0 = all). ``features_stride``:
     measure features on every k-th frame. ``sfm_stride`` / ``sfm_max_images``: SfM on every
@@ -75,8 +77,9 @@ class MetricsOptions:
 
     @classmethod
     def from_config(cls, section: dict | None, seed: int = 0, where: str = "config") -> MetricsOptions:
-        """Build from the config's ``metrics`` mapping; unknown keys are a :class:`UserError`."""
-        section = dict(section or {})
+        """Build from the config's ``metrics`` mapping (missing keys: the schema's defaults);
+        unknown keys are a :class:`UserError`."""
+        section = msconfig.section("metrics", section, where)
         nested = {"features": feat_mod.FeatureOptions, "sfm": sfm_mod.SfmOptions,
                   "dense": dense_mod.DenseOptions, "groundtruth": GroundTruthOptions}
         kwargs = {}
@@ -238,13 +241,7 @@ def evaluate(video: str | os.PathLike, out_dir: str | os.PathLike, opts: Metrics
     t_all = time.perf_counter()
 
     t0 = time.perf_counter()
-    info = probe(video, fps)
-    fps = Fraction(info.fps)
-    images = [f.image for f in read_frames(video, fps=fps)]
-    if opts.max_frames:
-        images = images[: opts.max_frames]
-    if len(images) < 2:
-        raise UserError(video, f"has {len(images)} frame(s); the metrics need at least 2")
+    images, fps = _decode(video, fps, opts.max_frames)
     n = len(images)
     h, w = images[0].shape[:2]
     frames = [first_frame + i for i in range(n)]
@@ -286,34 +283,42 @@ def evaluate(video: str | os.PathLike, out_dir: str | os.PathLike, opts: Metrics
     timings["total"] = time.perf_counter() - t_all
 
     _write_frames_csv(out / "frames.csv", frames, fidx, rows, per_frame)
-    stamps = np.array([f / float(fps) for f in rec.registered])
-    if rec.registered:
-        write_tum(out / "trajectory.txt", stamps, np.stack([rec.poses[f] for f in rec.registered]))
-    else:
-        with atomic_output(out / "trajectory.txt") as tmp:
-            tmp.write_text("# timestamp tx ty tz qx qy qz qw  (SfM registered no image)\n")
+    _write_trajectory(out / "trajectory.txt", rec, fps)
 
-    metrics = {**feats, **rec.stats, **dstats, **gtm}
-    metrics["time_total_s"] = timings["total"]
+    metrics = {**feats, **rec.stats, **dstats, **gtm, "time_total_s": timings["total"]}
     result = {
-        **(labels or {}),
-        "video": str(video),
-        "fps": str(fps),
-        "first_frame": first_frame,
-        "width": w,
-        "height": h,
-        "detector": opts.features.describe(),
-        "sfm_frames": [frames[i] for i in sidx],
+        **(labels or {}), "video": str(video), "fps": str(fps), "first_frame": first_frame, "width": w, "height": h,
+        "detector": opts.features.describe(), "sfm_frames": [frames[i] for i in sidx],
         "sfm_registered_frames": rec.registered,
         "ground_truth": {k: (str(v) if v is not None else None) for k, v in (gt_files or {}).items()},
-        "metrics": _clean_json(metrics),
-        "timings_s": {k: round(v, 3) for k, v in timings.items()},
+        "metrics": _clean_json(metrics), "timings_s": {k: round(v, 3) for k, v in timings.items()},
         "options": opts.to_json(),
     }
     write_json(out / "metrics.json", result)
     log.info("metrics in %.1f s: %s", timings["total"],
              ", ".join(f"{k} {v:.1f} s" for k, v in timings.items() if k != "total"))
     return result
+
+
+def _decode(video, fps, max_frames: int) -> tuple[list[np.ndarray], Fraction]:
+    """The frames of ``video`` (at most ``max_frames``; 0: all) and its fps; at least 2 frames."""
+    fps = Fraction(probe(video, fps).fps)
+    images = [f.image for f in read_frames(video, fps=fps)]
+    if max_frames:
+        images = images[:max_frames]
+    if len(images) < 2:
+        raise UserError(video, f"has {len(images)} frame(s); the metrics need at least 2")
+    return images, fps
+
+
+def _write_trajectory(path: Path, rec, fps: Fraction) -> None:
+    """The SfM camera trajectory as a TUM file (a header only when nothing registered)."""
+    if rec.registered:
+        stamps = np.array([f / float(fps) for f in rec.registered])
+        write_tum(path, stamps, np.stack([rec.poses[f] for f in rec.registered]))
+    else:
+        with atomic_output(path) as tmp:
+            tmp.write_text("# timestamp tx ty tz qx qy qz qw  (SfM registered no image)\n")
 
 
 def _clean_json(d: dict) -> dict:
@@ -365,7 +370,8 @@ def _ground_truth_metrics(images, frames, rec, points, gt: GroundTruth, opts: Gr
             and gt.trajectory.rotations is not None and align is not None):
         try:
             dposes = gt.trajectory.select(gt.depth_frames).poses()
-        except KeyError:
+        except KeyError as missing:
+            log.warning("no dense-map ground truth: the trajectory has no pose for depth frame %s", missing)
             dposes = None
         if dposes is not None:
             h, w = images[0].shape[:2]

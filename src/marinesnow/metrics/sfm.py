@@ -181,24 +181,7 @@ def _run(pycolmap, images, frames, opts, K, workdir) -> SfmResult:
         pycolmap.match_sequential(db, matching_options=matching, pairing_options=pairing,
                                   verification_options=verification, device=pycolmap.Device.cpu)
 
-        mapping = pycolmap.IncrementalPipelineOptions()
-        mapping.num_threads = opts.num_threads
-        mapping.random_seed = opts.seed
-        mapping.min_num_matches = opts.min_num_inliers
-        mapping.multiple_models = True
-        mapping.mapper.init_min_num_inliers = opts.init_min_num_inliers
-        mapping.mapper.init_min_tri_angle = opts.init_min_tri_angle
-        mapping.mapper.random_seed = opts.seed
-        mapping.triangulation.random_seed = opts.seed
-        mapping.ba_global_frames_ratio = opts.ba_global_ratio
-        mapping.ba_global_points_ratio = opts.ba_global_ratio
-        mapping.ba_global_max_num_iterations = opts.ba_global_max_iterations
-        mapping.ba_local_max_num_iterations = opts.ba_local_max_iterations
-        mapping.ba_global_max_refinements = 1
-        mapping.ba_local_max_refinements = 1
-        if K is not None:
-            mapping.ba_refine_focal_length = False
-            mapping.ba_refine_extra_params = False
+        mapping = _mapping_options(pycolmap, opts, fixed_intrinsics=K is not None)
         out.mkdir(exist_ok=True)
         models = pycolmap.incremental_mapping(db, img_dir, out, options=mapping)
 
@@ -231,6 +214,29 @@ def _run(pycolmap, images, frames, opts, K, workdir) -> SfmResult:
             w2c = np.linalg.inv(result.poses[f])
             result.point_depths[f] = xyz @ w2c[2, :3] + w2c[2, 3]
     return result
+
+
+def _mapping_options(pycolmap, opts, fixed_intrinsics: bool):
+    """COLMAP's incremental mapper, seeded and bounded as ``opts`` says."""
+    mapping = pycolmap.IncrementalPipelineOptions()
+    mapping.num_threads = opts.num_threads
+    mapping.random_seed = opts.seed
+    mapping.min_num_matches = opts.min_num_inliers
+    mapping.multiple_models = True
+    mapping.mapper.init_min_num_inliers = opts.init_min_num_inliers
+    mapping.mapper.init_min_tri_angle = opts.init_min_tri_angle
+    mapping.mapper.random_seed = opts.seed
+    mapping.triangulation.random_seed = opts.seed
+    mapping.ba_global_frames_ratio = opts.ba_global_ratio
+    mapping.ba_global_points_ratio = opts.ba_global_ratio
+    mapping.ba_global_max_num_iterations = opts.ba_global_max_iterations
+    mapping.ba_local_max_num_iterations = opts.ba_local_max_iterations
+    mapping.ba_global_max_refinements = 1
+    mapping.ba_local_max_refinements = 1
+    if fixed_intrinsics:
+        mapping.ba_refine_focal_length = False
+        mapping.ba_refine_extra_params = False
+    return mapping
 
 
 def _stats(n_images: int, rec, n_models: int) -> dict:

@@ -15,7 +15,7 @@ import numpy as np
 import pandas as pd
 
 from ..errors import UserError
-from ..video import atomic_output, write_json
+from ..outputs import atomic_output, write_json
 from .evaluate import SUMMARY_KEYS
 
 #: Columns compared with method ``none`` of the same sequence.

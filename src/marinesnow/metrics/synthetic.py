@@ -222,7 +222,8 @@ def write_recording(folder, n: int, width: int, height: int, fps: int = 10, seed
     import json
     from pathlib import Path
 
-    from ..video import atomic_output, write_video
+    from ..clips.video import write_video
+    from ..outputs import atomic_output
     from .trajectory import write_tum
 
     folder = Path(folder)

@@ -54,7 +54,7 @@ def poses_to_tum_rows(stamps: np.ndarray, poses: np.ndarray) -> np.ndarray:
 
 def write_tum(path: str | os.PathLike, stamps: np.ndarray, poses: np.ndarray) -> None:
     """Write camera-to-world ``poses`` at ``stamps`` (seconds) as a TUM file."""
-    from ..video import atomic_output
+    from ..outputs import atomic_output
 
     rows = poses_to_tum_rows(np.asarray(stamps, float), np.asarray(poses, float))
     with atomic_output(path) as tmp:

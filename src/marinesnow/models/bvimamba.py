@@ -85,7 +85,7 @@ class BVIMamba(nn.Module):
         """Frames per input window (odd; the centre one is restored)."""
         return self.config.frames
 
-    def set_scan_backend(self, backend: str) -> "BVIMamba":
+    def set_scan_backend(self, backend: str) -> BVIMamba:
         for m in self.modules():
             if isinstance(m, SS2D):
                 m.scan_backend = backend

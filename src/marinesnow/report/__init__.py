@@ -14,8 +14,8 @@ import importlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..video import atomic_output
-from . import provenance
+from ..outputs import atomic_output
+from ..report import provenance
 from .layout import page
 
 #: Display order of the sections; stages not listed come after, in registration order.
@@ -40,7 +40,7 @@ def build_report(sections: dict[str, list[str]], out: str | Path, config: dict,
         fragments.append(module.render(list(sections[name]), ctx))
     fragments.append(provenance.render(config))
     title = ctx.options.get("title", "Marine snow removal — pipeline report")
-    generated = _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    generated = _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M UTC")
     text = page(title, f"Generated {html.escape(generated)}", fragments)
     with atomic_output(out) as tmp:
         Path(tmp).write_text(text, encoding="utf-8")

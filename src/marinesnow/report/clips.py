@@ -6,8 +6,8 @@ import json
 from fractions import Fraction
 from pathlib import Path
 
-from ..timecode import format_time
-from ..video import read_frames
+from ..clips.timecode import format_time
+from ..clips.video import read_frames
 from .layout import esc, img, png_data_uri, section, table
 
 KIND_TITLES = {"clean": "Clean reference clips", "snow": "Snow clips (static background)",

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pyarrow.parquet as pq
 
-from ..compose import add_snow
+from ..dataset.compose import add_snow
 from .layout import esc, img, png_data_uri, section, table
 
 

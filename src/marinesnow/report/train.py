@@ -3,21 +3,15 @@ final figures (from ``results/train/log.csv`` and ``summary.json``)."""
 
 from __future__ import annotations
 
-import base64
-import io
 import json
-import math
 from pathlib import Path
 
-from .layout import esc, section, table
+from ..train.log import read_log
+from .layout import esc, figure_uri, fmt, pyplot, section, table
 
 
 def _curve_png(rows: list[dict]) -> str:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     steps = [r["step"] for r in rows]
     loss = [r["loss"] for r in rows]
     fig, ax = plt.subplots(1, 2, figsize=(10, 3.2), dpi=100)
@@ -44,21 +38,14 @@ def _curve_png(rows: list[dict]) -> str:
     for a in ax:
         a.grid(alpha=0.3)
     fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png")
-    plt.close(fig)
-    return "data:image/png;base64," + base64.b64encode(buf.getvalue()).decode("ascii")
+    return figure_uri(fig, width=None)
 
 
 def _fmt(v, nd=2) -> str:
-    if v is None or (isinstance(v, float) and math.isnan(v)):
-        return "–"
-    return f"{v:.{nd}f}"
+    return fmt(v, f"{{:.{nd}f}}")
 
 
 def render(files: list[str], ctx) -> str:
-    from ..train import read_log
-
     log_csv = next((Path(f) for f in files if f.endswith(".csv")), None)
     summary = next((Path(f) for f in files if f.endswith(".json")), None)
     s = json.loads(summary.read_text()) if summary and summary.exists() else {}

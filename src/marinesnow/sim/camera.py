@@ -24,7 +24,7 @@ class Intrinsics:
     height: int
 
     @classmethod
-    def from_fov(cls, width: int, height: int, hfov_deg: float) -> "Intrinsics":
+    def from_fov(cls, width: int, height: int, hfov_deg: float) -> Intrinsics:
         f = (width / 2.0) / np.tan(np.deg2rad(hfov_deg) / 2.0)
         return cls(float(f), float(f), (width - 1) / 2.0, (height - 1) / 2.0, int(width), int(height))
 

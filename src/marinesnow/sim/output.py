@@ -33,8 +33,8 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__
-from ..errors import UserError
-from ..video import VideoWriter, write_json
+from ..clips.video import VideoWriter
+from ..outputs import write_json
 from .camera import tum_lines
 from .presets import resolve_spec
 from .render import Recording
@@ -189,9 +189,3 @@ def simulate_recording(spec: dict, out_dir: str | os.PathLike, name: str | None 
     log.info("%s: wrote %s in %.1f s, %.1f s CPU (%.1f frames/s; %.1f visible particles per frame)", name, out_dir,
              dt, cpu, N / dt, meta["visible_particles_mean"])
     return meta
-
-
-def check_outputs(out_dir: Path) -> None:
-    missing = [f for f in FILES if not (Path(out_dir) / f).exists()]
-    if missing:
-        raise UserError(out_dir, f"is missing {', '.join(missing)}; rerun 'marinesnow simulate'")

@@ -7,7 +7,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ..video import atomic_output
+from ..outputs import atomic_output
 from .presets import resolve_spec
 from .render import Recording
 

@@ -94,13 +94,13 @@ class _Rays:
         self.tile = tile
 
     @classmethod
-    def make(cls, o, dx, dy, dz, tile) -> "_Rays":
+    def make(cls, o, dx, dy, dz, tile) -> _Rays:
         inv = np.float32(1.0 / tile.res)
         return cls((o[0] - tile.x0) / tile.res, (o[1] - tile.y0) / tile.res, o[2],
                    (dx * inv).astype(np.float32).ravel(), (dy * inv).astype(np.float32).ravel(),
                    np.ascontiguousarray(dz, np.float32).ravel(), tile)
 
-    def subset(self, idx) -> "_Rays":
+    def subset(self, idx) -> _Rays:
         return _Rays(self.ox, self.oy, self.oz, self.dx[idx], self.dy[idx], self.dz[idx], self.tile)
 
     @property

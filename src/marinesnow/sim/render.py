@@ -13,11 +13,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import raycast
+from ..sim import raycast
 from .camera import Intrinsics, Path
 from .noise import NoiseBank, gaussian_field
 from .scene import GROWTH, STEEL, Scene, _smoothstep
-from .snow import Particles, footprint_radius, splat, to_camera
+from .snow import Particles
+from .snowlayer import snow_layer, visible_particles
 from .water import Water, tone
 
 DETAIL_OCTAVES = ((0.05, 1.0), (0.018, 0.8), (0.007, 0.6), (0.003, 0.45))  # (feature m, weight)
@@ -298,70 +299,6 @@ class Recording:
         tex_u.reshape(-1)[idx] = tu
         tex_v.reshape(-1)[idx] = tv
 
-    # ------------------------------------------------------------------ snow
-    def snow(self, k: int, particles: Particles, depth: np.ndarray, L_bg: np.ndarray):
-        """Snow layer of frame ``k``: ``S`` (H, W, 3), summed alpha ``A`` (H, W), per-particle
-        table (camera-frame position, radius, diameter, radiance, kernel peak) of those drawn."""
-        t = self.times[k]
-        tau = float(self.spec["exposure_s"])
-        R, c = self.poses[k]
-        R0, c0 = self.path.pose(t - tau / 2)
-        R1, c1 = self.path.pose(t + tau / 2)
-        X = particles.wrapped(c, R[:, 2])
-        x, y, z = to_camera(X, c, R)
-        intr = self.intr
-        near = np.float32(self.spec["snow"]["near_m"])
-        # Generous frustum cull (big blurred discs reach in from outside the frame).
-        lim_x = np.float32((intr.width / 2 + 300) / intr.fx)
-        lim_y = np.float32((intr.height / 2 + 300) / intr.fy)
-        keep = (z > near) & (z < np.float32(self.max_range)) & (np.abs(x) < lim_x * z) & (np.abs(y) < lim_y * z)
-        idx = np.flatnonzero(keep)
-        v = particles.velocity(idx) * (tau / 2)
-        Xi = X[:, idx]
-        P0 = np.stack(to_camera(Xi - v, c0, R0), 1)
-        P1 = np.stack(to_camera(Xi + v, c1, R1), 1)
-        Pm = np.stack([x[idx], y[idx], z[idx]], 1).astype(np.float64)
-        z = Pm[:, 2]
-        z0 = np.maximum(P0[:, 2], near)
-        z1 = np.maximum(P1[:, 2], near)
-        a = np.stack([intr.fx * P0[:, 0] / z0 + intr.cx, intr.fy * P0[:, 1] / z0 + intr.cy], 1)
-        b = np.stack([intr.fx * P1[:, 0] / z1 + intr.cx, intr.fy * P1[:, 1] / z1 + intr.cy], 1)
-        diam = particles.diam[idx]
-        radius, r_g = footprint_radius(diam, z, intr.fx, self.optics)
-        ext = radius + 2 + 0.5 * np.hypot(*(b - a).T)
-        mid = 0.5 * (a + b)
-        on = (mid[:, 0] + ext > 0) & (mid[:, 0] - ext < intr.width) & (mid[:, 1] + ext > 0) & (mid[:, 1] - ext < intr.height)
-        sel = np.flatnonzero(on)
-        a, b, radius, r_g, z, Pm, diam = a[sel], b[sel], radius[sel], r_g[sel], z[sel], Pm[sel], diam[sel]
-        E = self.water.irradiance(Pm.astype(np.float32)).astype(np.float64)
-        # (Per channel and with full-shape operands: numpy broadcasts short axes slowly.)
-        alb, dist = particles.albedo[idx[sel]], np.linalg.norm(Pm, axis=1)
-        rad = np.empty(E.shape)
-        for ch in range(3):
-            rad[:, ch] = alb * E[:, ch] / np.pi * np.exp(-np.float64(self.water.c[ch]) * dist)
-        area = np.pi * r_g ** 2
-        # Leave out particles that change no pixel by a quarter of a grey level (most of the
-        # tiny, distant ones) and small ones behind the scene.
-        W, H = intr.width, intr.height
-        mid = mid[sel]
-        cu = np.clip(np.round(mid[:, 0]).astype(int), 0, W - 1)
-        cv = np.clip(np.round(mid[:, 1]).astype(int), 0, H - 1)
-        peak_alpha = np.repeat(np.minimum(area / (np.pi * np.maximum(radius, 0.7) ** 2), 1.0)[:, None], 3, 1)
-        g = np.tile(np.float32(self.gain) * self.wb, (len(sel), 1))
-        bg = L_bg[cv, cu] * g
-        fg = bg * (1 - peak_alpha) + rad * g * peak_alpha
-        white = float(self.spec["sensor"]["white"])
-        delta = np.abs(tone(fg.astype(np.float32), white) - tone(bg.astype(np.float32), white)).max(1)
-        dc = depth[cv, cu]
-        hidden = (dc > 0) & (z > dc + 0.05) & (radius < 8)
-        strong = (delta > 0.25 / 255) & ~hidden
-        a, b, radius, r_g, z, Pm, diam, rad, area = (x[strong] for x in (a, b, radius, r_g, z, Pm, diam, rad, area))
-        sel = sel[strong]
-        S, A, kmax = splat(a, b, radius, area, rad, z, depth, rim=float(self.spec["snow"]["rim"]))
-        table = {"mid": mid[strong], "z": z, "radius": radius, "diam": diam, "radiance": rad,
-                 "kmax": kmax, "area": area}
-        return S, A, table
-
     # ------------------------------------------------------------------ camera
     def develop(self, L: np.ndarray, k: int, noise_field: np.ndarray, vignette=None, wb=None) -> np.ndarray:
         """Scene radiance (..., 3) -> uint8 display (vignetting, exposure, flicker, white
@@ -392,7 +329,7 @@ class Recording:
                 continue
             R, c = self.poses[k]
             L_bg, depth = self.background(R, c)
-            S, A, tab = self.snow(k, particles, depth, L_bg)
+            S, A, tab = snow_layer(self, k, particles, depth, L_bg)
             rng = np.random.default_rng(np.random.SeedSequence([int(self.spec["sensor"]["seed"]), 0xA015E, k]))
             z = gaussian_field(rng, (H, W, 3))
             clean = np.empty((H, W, 3), np.uint8)
@@ -412,27 +349,7 @@ class Recording:
                 L_snow = L_bg.reshape(-1, 3)[at] * keep.reshape(-1, 3) + S.reshape(-1, 3)[at] * mix.reshape(-1, 3)
                 snowy.reshape(-1, 3)[at] = self.develop(L_snow, k, z.reshape(-1, 3)[at], self.vignette3.reshape(-1, 3)[at],
                                                         self.wb3.reshape(-1, 3)[at])
-            parts = self._visible(tab, L_bg, depth, k, white, thr)
+            parts = visible_particles(self, tab, L_bg, depth, k, white, thr)
             yield FrameOut(k, float(self.times[k]), (R, c), clean, snowy, depth, alpha.astype(np.float32),
                            parts, int(len(tab["z"])))
             particles.advance(dt)
-
-    def _visible(self, tab, L_bg, depth, k, white, thr) -> np.ndarray:
-        """Particles in front of the scene at their centre whose own peak brightening of the
-        display frame reaches ``thr``."""
-        if len(tab["z"]) == 0:
-            return np.zeros((0, 6), np.float32)
-        H, W = L_bg.shape[:2]
-        u = np.clip(np.round(tab["mid"][:, 0]).astype(int), 0, W - 1)
-        v = np.clip(np.round(tab["mid"][:, 1]).astype(int), 0, H - 1)
-        g = self.gain * self.flicker[k] * self.vignette[v, u, 0]
-        bg = L_bg[v, u] * self.wb * g[:, None]
-        peak_alpha = np.minimum(tab["kmax"] * tab["area"], 1.0)[:, None]
-        fg = bg * (1 - peak_alpha) + tab["radiance"] * self.wb * g[:, None] * peak_alpha
-        contrast = (tone(fg.astype(np.float32), white) - tone(bg.astype(np.float32), white)).mean(1)
-        inside = (tab["mid"][:, 0] >= 0) & (tab["mid"][:, 0] < W) & (tab["mid"][:, 1] >= 0) & (tab["mid"][:, 1] < H)
-        dc = depth[v, u]
-        front = (dc == 0) | (tab["z"] < dc)
-        vis = inside & front & (contrast >= thr)
-        return np.stack([tab["mid"][vis, 0], tab["mid"][vis, 1], tab["z"][vis], tab["radius"][vis],
-                         tab["diam"][vis] * 1e3, contrast[vis]], 1).astype(np.float32)

@@ -165,13 +165,3 @@ def tone(x: np.ndarray, white: float) -> np.ndarray:
     y = x * (1 + x / (white * white)) / (1 + x)
     y = np.clip(y, 0.0, 1.0)
     return np.where(y <= 0.0031308, 12.92 * y, 1.055 * np.power(y, 1 / 2.4, dtype=np.float32) - 0.055)
-
-
-def inverse_tone(y: np.ndarray, white: float) -> np.ndarray:
-    """Inverse of :func:`tone` on [0, 1) (for tests and diagnostics)."""
-    y = np.asarray(y, np.float64)
-    lin = np.where(y <= 0.04045, y / 12.92, ((y + 0.055) / 1.055) ** 2.4)
-    # Solve lin = x (1 + x/w^2) / (1 + x) for x >= 0: x^2/w^2 + x (1 - lin) - lin = 0.
-    a = 1 / (white * white)
-    b = 1 - lin
-    return (-b + np.sqrt(b * b + 4 * a * lin)) / (2 * a)

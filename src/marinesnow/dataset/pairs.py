@@ -1,0 +1,218 @@
+"""A torch Dataset that composes (snowy, clean) pairs on the fly from the manifest.
+
+Item ``i`` is pair ``i`` of one split of the manifest: ``(snowy, clean)`` with
+
+* ``snowy``: ``(T, 3, h, w)`` float32 in [0, 1], the T (default 5) composed frames centred on
+  the pair's frame ``j`` (neighbours ``j − r … j + r``, clamped to the sequence: the first and
+  last frames repeat at the sequence's ends);
+* ``clean``: ``(3, h, w)`` float32, the clean centre frame.
+
+Training items take a random ``crop × crop`` window and random flips, drawn from
+``SeedSequence([seed, epoch, i])`` (so workers and reruns agree; call :meth:`set_epoch`);
+test items are deterministic: the centre crop, or the whole patch if ``crop`` is None.
+
+Frames come from memory-mapped stores (:mod:`marinesnow.store`): only the cropped windows of
+the needed frames are read; no video is decoded here.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import torch
+
+from ..errors import UserError
+from .compose import add_snow, mask_frame_index
+from .store import open_store
+
+
+class PairDataset(torch.utils.data.Dataset):
+    """Pairs of one split, composed on the fly.
+
+    ``pairs``/``sequences``: the manifest tables (pyarrow Tables or paths to the Parquet
+    files); ``clean``: clean clip id -> ``(N, H, W, 3)`` uint8 array; ``masks``: mask id ->
+    ``(N, h, w, 3)`` int16 array (memory maps in practice).
+    """
+
+    def __init__(self, pairs, sequences, clean: Mapping[str, np.ndarray], masks: Mapping[str, np.ndarray], *,
+                 split: str = "train", frames: int = 5, crop: int | None = None, hflip: bool = False,
+                 vflip: bool = False, train: bool | None = None, seed: int = 0):
+        if frames < 1 or frames % 2 == 0:
+            raise ValueError(f"frames must be odd and >= 1, got {frames}")
+        pairs = pq.read_table(pairs) if isinstance(pairs, (str, Path)) else pairs
+        sequences = pq.read_table(sequences) if isinstance(sequences, (str, Path)) else sequences
+        keep = np.asarray(pairs.column("split").to_numpy(zero_copy_only=False) == split)
+        self.seq_of = pairs.column("sequence").to_numpy()[keep].astype(np.int64)
+        self.frame_of = pairs.column("frame").to_numpy()[keep].astype(np.int64)
+        s = {name: sequences.column(name).to_pylist() for name in sequences.column_names}
+        self.seqs = {sid: {k: s[k][r] for k in s} for r, sid in enumerate(s["sequence"])}
+        for sid in np.unique(self.seq_of):
+            q = self.seqs[int(sid)]
+            if q["clean_clip"] not in clean:
+                raise UserError(q["clean_clip"], "clean clip of the manifest has no frame store")
+            if q["mask"] not in masks:
+                raise UserError(q["mask"], "mask of the manifest has no mask store")
+        self.clean, self.masks = clean, masks
+        self.split, self.radius, self.crop = split, frames // 2, crop
+        self.train = (split == "train") if train is None else train
+        self.hflip, self.vflip = hflip and self.train, vflip and self.train
+        self.seed, self.epoch = seed, 0
+        self._store_paths = None
+
+    @classmethod
+    def from_summary(cls, summary: str | Path, split: str = "train", root: str | Path | None = None,
+                     **kwargs) -> PairDataset:
+        """Open the dataset a ``summary.json`` describes (paths relative to ``root``, default cwd)."""
+        summary = Path(summary)
+        try:
+            info = json.loads(summary.read_text())
+        except FileNotFoundError:
+            raise UserError(summary, "does not exist (build it with the dataset rules)") from None
+        root = Path(root) if root is not None else Path.cwd()
+        stores = info.get("stores") or {}
+        paths = ({cid: str(root / p) for cid, p in (stores.get("clean") or {}).items()},
+                 {clip_id: str(root / p) for clip_id, p in (stores.get("masks") or {}).items()})
+        clean, masks = _open_stores(*paths)
+        ds = cls(root / info["manifest"]["path"], root / info["sequence_table"]["path"], clean, masks,
+                 split=split, **kwargs)
+        ds._store_paths = paths
+        return ds
+
+    def __getstate__(self) -> dict:
+        # A memory map pickles as a full copy of its data; workers started by 'spawn' (or
+        # 'forkserver') reopen the stores from their paths instead.
+        state = dict(self.__dict__)
+        if state.get("_store_paths") is not None:
+            state["clean"], state["masks"] = None, None
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        if self.clean is None:
+            self.clean, self.masks = _open_stores(*self._store_paths)
+
+    def set_epoch(self, epoch: int) -> None:
+        """Reseed the random crops and flips for a new epoch."""
+        self.epoch = int(epoch)
+
+    def __len__(self) -> int:
+        return len(self.seq_of)
+
+    def window(self, i: int) -> tuple[int, int, int, int]:
+        """The crop of item ``i`` within its patch: ``(cx, cy, w, h)``."""
+        q = self.seqs[int(self.seq_of[i])]
+        W, H = q["width"], q["height"]
+        c = self.crop
+        if c is None or (c >= W and c >= H):
+            return 0, 0, W, H
+        cw, ch = min(c, W), min(c, H)
+        if not self.train:
+            return (W - cw) // 2, (H - ch) // 2, cw, ch
+        rng = self._rng(i)
+        return int(rng.integers(W - cw + 1)), int(rng.integers(H - ch + 1)), cw, ch
+
+    def _rng(self, i: int, stream: int = 0) -> np.random.Generator:
+        return np.random.default_rng(np.random.SeedSequence([self.seed, self.epoch, int(i), stream]))
+
+    def frames_of(self, i: int) -> tuple[np.ndarray, np.ndarray]:
+        """Item ``i`` as arrays: snowy ``(T, h, w, 3)`` uint8 and clean ``(h, w, 3)`` uint8 (no flips)."""
+        q = self.seqs[int(self.seq_of[i])]
+        j = int(self.frame_of[i])
+        cx, cy, cw, ch = self.window(i)
+        clean = self.clean[q["clean_clip"]]
+        mask = self.masks[q["mask"]]
+        x0, y0 = q["dx"] + cx, q["dy"] + cy
+        js = np.clip(np.arange(j - self.radius, j + self.radius + 1), 0, q["length"] - 1)
+        mts = mask_frame_index(js, q["mask_start"], q["mask_length"], q["continuation"])
+        snowy = np.empty((len(js), ch, cw, 3), np.uint8)
+        for k, (jj, mt) in enumerate(zip(js, mts)):
+            add_snow(clean[q["clean_start"] + jj, y0:y0 + ch, x0:x0 + cw], mask[mt, cy:cy + ch, cx:cx + cw],
+                     out=snowy[k])
+        target = np.array(clean[q["clean_start"] + j, y0:y0 + ch, x0:x0 + cw])
+        return snowy, target
+
+    def __getitem__(self, i: int) -> tuple[torch.Tensor, torch.Tensor]:
+        if not 0 <= i < len(self):
+            raise IndexError(i)
+        snowy, target = self.frames_of(i)
+        s, t = torch.from_numpy(snowy), torch.from_numpy(target)
+        if self.hflip or self.vflip:
+            hf, vf = self._rng(i, 1).random(2) < 0.5  # a stream of its own: crops stay as they are
+            dims = [d for d, on in ((2, self.hflip and hf), (1, self.vflip and vf)) if on]
+            if dims:  # flipped on uint8 in torch: far cheaper than a numpy copy of a reversed view
+                s, t = s.flip(dims), t.flip([d - 1 for d in dims])
+        return (s.permute(0, 3, 1, 2).to(torch.float32).div_(255),
+                t.permute(2, 0, 1).to(torch.float32).div_(255))
+
+
+def _open_stores(clean_paths: dict, mask_paths: dict) -> tuple[dict, dict]:
+    """Memory-map the clean frame stores and the mask files (mask id ``<clip>/p<k>`` -> view)."""
+    clean = {cid: open_store(p, np.uint8) for cid, p in clean_paths.items()}
+    masks = {}
+    for clip_id, p in mask_paths.items():
+        arr = open_store(p, np.int16)
+        for k in range(arr.shape[0]):
+            masks[f"{clip_id}/p{k}"] = arr[k]
+    return clean, masks
+
+
+def materialize(summary: str | Path, split: str, out: str | Path, crop: int | None = None,
+                limit: int | None = None, root: str | Path | None = None, progress: bool = False) -> int:
+    """Write the pairs of ``split`` as PNG files; return how many.
+
+    Layout: ``out/<sequence>/snowy/<frame>.png`` and ``out/<sequence>/clean/<frame>.png``
+    (sequence and frame numbers zero-padded), plus ``out/pairs.csv`` listing every pair's
+    manifest row. Deterministic (no flips; the centre crop if ``crop``). ``out`` is written
+    under a temporary name and renamed at the end; it must not exist yet.
+    """
+    import csv
+    import os
+    import shutil
+
+    import cv2
+
+    out = Path(out)
+    if out.exists() and any(out.iterdir()):
+        raise UserError(out, "exists and is not empty; remove it or choose another output folder")
+    ds = PairDataset.from_summary(summary, split=split, root=root, frames=1, crop=crop, train=False)
+    n = len(ds) if limit is None else min(limit, len(ds))
+    tmp = out.with_name(f".{out.name}.tmp{os.getpid()}")
+    shutil.rmtree(tmp, ignore_errors=True)
+    bar = None
+    if progress:
+        from tqdm import tqdm
+        bar = tqdm(total=n, unit="pair", desc=str(out), mininterval=1.0)
+    try:
+        tmp.mkdir(parents=True)
+        rows = []
+        for i in range(n):
+            snowy, clean = ds.frames_of(i)
+            seq, j = int(ds.seq_of[i]), int(ds.frame_of[i])
+            q = ds.seqs[seq]
+            d = tmp / f"{seq:04d}"
+            for kind, im in (("snowy", snowy[0]), ("clean", clean)):
+                (d / kind).mkdir(parents=True, exist_ok=True)
+                if not cv2.imwrite(str(d / kind / f"{j:05d}.png"), np.ascontiguousarray(im[:, :, ::-1])):
+                    raise UserError(d / kind, "cannot write PNG files here")
+            rows.append([split, seq, j, q["clean_clip"], q["clean_start"] + j, q["mask"],
+                         mask_frame_index(j, q["mask_start"], q["mask_length"], q["continuation"]), q["dx"], q["dy"],
+                         f"{seq:04d}/snowy/{j:05d}.png", f"{seq:04d}/clean/{j:05d}.png"])
+            if bar is not None:
+                bar.update()
+        with open(tmp / "pairs.csv", "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(["split", "sequence", "frame", "clean_clip", "clean_frame", "mask", "mask_frame", "dx", "dy",
+                        "snowy", "clean"])
+            w.writerows(rows)
+        if out.exists():
+            out.rmdir()
+        os.replace(tmp, out)
+    finally:
+        if bar is not None:
+            bar.close()
+        shutil.rmtree(tmp, ignore_errors=True)
+    return n

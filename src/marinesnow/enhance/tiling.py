@@ -1,0 +1,120 @@
+"""Tile-by-tile inference with feathered blending, so memory does not grow with resolution.
+
+A frame of any size is covered by ``tile``×``tile`` windows overlapping by at least
+``overlap`` pixels; each window of the ``T``-frame input is enhanced on its own (in batches),
+and the outputs are blended with weights that ramp linearly across the middle of each
+overlap (and stay 1 at the frame border), so there are no seams.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import numpy as np
+import torch
+
+
+def tile_starts(size: int, tile: int, overlap: int) -> list[int]:
+    """Start offsets of tiles covering ``[0, size)``, neighbours overlapping by >= ``overlap``."""
+    if tile >= size:
+        return [0]
+    if overlap >= tile:
+        raise ValueError(f"overlap {overlap} must be smaller than the tile {tile}")
+    n = math.ceil((size - overlap) / (tile - overlap))
+    # Spread the tiles evenly: the last one ends at the border, overlaps never shrink.
+    return [round(i * (size - tile) / (n - 1)) for i in range(n)] if n > 1 else [0]
+
+
+def _ramp(length: int, lo_edge: bool, hi_edge: bool, overlap: int, feather: bool = True) -> np.ndarray:
+    """1-D blending weights of one tile side by side with its neighbours.
+
+    ``feather=False`` gives hard cuts instead (each tile owns its half of an overlap outright):
+    the peer that the seam measurements compare feathering with.
+
+    Along an edge shared with a neighbour, the outer quarter of the overlap gets weight 0
+    (those pixels lack context beyond the tile), the middle half ramps linearly to 1, so
+    two neighbours' weights sum to 1 across the overlap. A model whose receptive field is
+    within a quarter of the overlap therefore gives exactly its untiled output.
+    """
+    w = np.ones(length, np.float32)
+    if not feather:
+        if lo_edge:
+            w[: overlap // 2] = 0
+        if hi_edge:
+            w[length - (overlap - overlap // 2):] = 0
+        return w
+    margin = overlap // 4
+    blend = max(1, overlap - 2 * margin)
+    ramp = np.concatenate([np.zeros(margin, np.float32),
+                           (np.arange(blend, dtype=np.float32) + 0.5) / blend])[:length]
+    if lo_edge and overlap:
+        w[: len(ramp)] = np.minimum(w[: len(ramp)], ramp)
+    if hi_edge and overlap:
+        w[length - len(ramp):] = np.minimum(w[length - len(ramp):], ramp[::-1])
+    return w
+
+
+def tile_boxes(h: int, w: int, tile: int, overlap: int) -> tuple[list[tuple[int, int]], int, int]:
+    """The tiles' top-left corners ``(y, x)`` and their common size ``(th, tw)`` for an ``h×w`` frame."""
+    boxes = [(y, x) for y in tile_starts(h, tile, overlap) for x in tile_starts(w, tile, overlap)]
+    return boxes, min(tile, h), min(tile, w)
+
+
+def blend(run_chunk: Callable[[int, list[tuple[int, int]]], torch.Tensor], h: int, w: int, tile: int,
+           overlap: int, batch: int, device, feather: bool = True) -> torch.Tensor:
+    """Feathered blending of ``run_chunk(k, boxes)`` → ``(len(boxes), C_out, th, tw)`` over the
+    ``k``-th batch of tiles; returns ``(C_out, h, w)`` float32."""
+    boxes, th, tw = tile_boxes(h, w, tile, overlap)
+    acc = None
+    weight = torch.zeros((1, h, w), dtype=torch.float32, device=device)
+    for k, b0 in enumerate(range(0, len(boxes), batch)):
+        chunk = boxes[b0:b0 + batch]
+        out = run_chunk(k, chunk).float()
+        if acc is None:
+            acc = torch.zeros((out.shape[1], h, w), dtype=torch.float32, device=device)
+        for (y, x), o in zip(chunk, out):
+            wy = _ramp(th, y > 0, y + th < h, overlap, feather)
+            wx = _ramp(tw, x > 0, x + tw < w, overlap, feather)
+            wt = torch.from_numpy(np.outer(wy, wx)).to(device)[None]
+            acc[:, y:y + th, x:x + tw] += o * wt
+            weight[:, y:y + th, x:x + tw] += wt
+    return acc / weight
+
+
+def tiled_apply(fn: Callable[[torch.Tensor], torch.Tensor], frames: torch.Tensor, tile: int,
+                overlap: int, batch: int = 4, feather: bool = True) -> torch.Tensor:
+    """Apply ``fn`` to ``frames`` ``(T, C, H, W)`` tile by tile; return ``(C_out, H, W)`` float32.
+    ``feather=False``: hard cuts between tiles (for comparison only).
+
+    ``fn`` takes ``(B, T, C, h, w)`` and returns ``(B, C_out, h, w)``.
+    """
+    _, _, h, w = frames.shape
+    th, tw = min(tile, h), min(tile, w)
+
+    def run_chunk(_k, chunk):
+        return fn(torch.stack([frames[:, :, y:y + th, x:x + tw] for y, x in chunk]))
+
+    return blend(run_chunk, h, w, tile, overlap, batch, frames.device, feather)
+
+
+def seam_step(diff: torch.Tensor, reference: torch.Tensor, tile: int, overlap: int) -> float:
+    """How visible the tile borders are: the largest step that tiling adds between neighbouring
+    columns (rows) inside an overlap, relative to the image's own typical step.
+
+    ``diff`` ``(C, H, W)`` is the tiled output minus the untiled ``reference``. Per border
+    between neighbouring tiles: the step of ``diff`` between neighbouring columns (rows),
+    averaged along the border, its largest value within the overlap; divided by the median
+    over the frame of the same step of ``reference``. A hard cut between two tiles whose
+    outputs differ shows there as one large step; feathering spreads it over the ramp.
+    """
+    worst = 0.0
+    for axis in (2, 1):
+        starts = tile_starts(diff.shape[axis], tile, overlap)
+        t = min(tile, diff.shape[axis])
+        other = tuple(d for d in (0, 1, 2) if d != axis)
+        step = diff.diff(dim=axis).abs().mean(dim=other)
+        typical = float(reference.diff(dim=axis).abs().mean(dim=other).median())
+        for a, b in zip(starts, starts[1:]):
+            worst = max(worst, float(step[b:a + t - 1].max()) / max(typical, 1e-12))
+    return worst

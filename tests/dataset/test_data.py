@@ -1,0 +1,140 @@
+"""The on-the-fly pair Dataset against an independent composition from the manifest rows."""
+
+from __future__ import annotations
+
+import pickle
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+import torch
+
+from marinesnow.dataset.compose import ClipMeta, compose_pair
+from marinesnow.dataset.manifest import DatasetSpec, build_manifest
+from marinesnow.dataset.pairs import PairDataset
+from marinesnow.outputs import write_json
+
+W, H, MW, MH = 96, 64, 40, 32
+
+
+@pytest.fixture(scope="module")
+def world(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("data")
+    rng = np.random.default_rng(0)
+    # Values that never clip: snowy - clean is the mask exactly.
+    clean = {"a": rng.integers(60, 190, (30, H, W, 3), dtype=np.uint8),
+             "b": rng.integers(60, 190, (25, H, W, 3), dtype=np.uint8)}
+    snow = rng.integers(-40, 41, (2, 12, MH, MW, 3)).astype(np.int16)
+    for cid, arr in clean.items():
+        np.save(tmp / f"{cid}.npy", arr)
+    np.save(tmp / "s.npy", snow)
+    metas = [ClipMeta(c, len(a), W, H) for c, a in clean.items()]
+    mmeta = [ClipMeta(f"s/p{k}", 12, MW, MH) for k in range(2)]
+    spec = DatasetSpec(3, {"train": 4, "test": 2}, {"train": 20, "test": 20}, "pingpong", ("b",), ())
+    summary = build_manifest(metas, mmeta, spec, tmp / "manifest.parquet", tmp / "sequences.parquet",
+                             tmp / "summary.json")
+    summary["stores"] = {"clean": {c: str(tmp / f"{c}.npy") for c in clean}, "masks": {"s": str(tmp / "s.npy")}}
+    write_json(tmp / "summary.json", summary)
+    masks = {f"s/p{k}": snow[k] for k in range(2)}
+    return tmp, clean, masks
+
+
+def make(world, **kw):
+    tmp, clean, masks = world
+    return PairDataset(tmp / "manifest.parquet", tmp / "sequences.parquet", clean, masks, **kw)
+
+
+def rows(world, split):
+    t = pq.read_table(world[0] / "manifest.parquet").to_pylist()
+    return [r for r in t if r["split"] == split]
+
+
+def test_test_items_are_the_composed_pairs(world):
+    _, clean, masks = world
+    ds = make(world, split="test", frames=5)
+    rs = rows(world, "test")
+    assert len(ds) == len(rs) == 40
+    for i in (0, 1, 7, 19, 20, 39):
+        r = rs[i]
+        snowy, target = ds[i]
+        assert snowy.shape == (5, 3, MH, MW) and target.shape == (3, MH, MW) and snowy.dtype == torch.float32
+        want_s, want_c = compose_pair(clean[r["clean_clip"]][r["clean_frame"]], masks[r["mask"]][r["mask_frame"]],
+                                      r["dx"], r["dy"])
+        got_s = (snowy[2].permute(1, 2, 0).numpy() * 255).round().astype(np.uint8)
+        got_c = (target.permute(1, 2, 0).numpy() * 255).round().astype(np.uint8)
+        assert np.array_equal(got_s, want_s) and np.array_equal(got_c, want_c)
+        # neighbours: the pairs at j-2 .. j+2 of the same sequence, clamped at its ends
+        seq = [q for q in rs if q["sequence"] == r["sequence"]]
+        for k, d in enumerate(range(-2, 3)):
+            q = seq[min(max(r["frame"] + d, 0), len(seq) - 1)]
+            want, _ = compose_pair(clean[q["clean_clip"]][q["clean_frame"]], masks[q["mask"]][q["mask_frame"]],
+                                   q["dx"], q["dy"])
+            assert np.array_equal(ds.frames_of(i)[0][k], want)
+    s0 = ds.frames_of(0)[0]
+    assert np.array_equal(s0[0], s0[2]) and np.array_equal(s0[1], s0[2])  # frame 0: j-2, j-1 clamp to 0
+    assert {r["clean_clip"] for r in rs} == {"b"}  # the holdout
+
+
+def test_train_crops_and_flips_keep_snow_and_clean_aligned(world):
+    _, clean, masks = world
+    ds = make(world, split="train", crop=24, hflip=True, vflip=True, seed=5)
+    rs = rows(world, "train")
+    seen_flips, seen_windows = set(), set()
+    for i in range(0, len(ds), 3):
+        r = rs[i]
+        snowy, target = ds[i]
+        assert snowy.shape == (5, 3, 24, 24) and target.shape == (3, 24, 24)
+        cx, cy, cw, ch = ds.window(i)
+        seen_windows.add((cx, cy))
+        m = masks[r["mask"]][r["mask_frame"], cy:cy + ch, cx:cx + cw].astype(np.int16)
+        c = clean[r["clean_clip"]][r["clean_frame"], r["dy"] + cy:r["dy"] + cy + ch, r["dx"] + cx:r["dx"] + cx + cw]
+        got_m = np.rint((snowy[2] - target).permute(1, 2, 0).numpy() * 255).astype(np.int16)
+        got_c = np.rint(target.permute(1, 2, 0).numpy() * 255).astype(np.uint8)
+        for hf in (False, True):
+            for vf in (False, True):
+                mm, cc = m, c
+                if hf:
+                    mm, cc = mm[:, ::-1], cc[:, ::-1]
+                if vf:
+                    mm, cc = mm[::-1], cc[::-1]
+                if np.array_equal(got_m, mm) and np.array_equal(got_c, cc):
+                    seen_flips.add((hf, vf))
+                    break
+            else:
+                continue
+            break
+        else:
+            pytest.fail(f"item {i}: snowy - clean is no flip of the mask window")
+    assert len(seen_flips) >= 3 and len(seen_windows) > 5
+
+
+def test_determinism_and_epochs(world):
+    a = make(world, crop=24, hflip=True, seed=1)
+    b = make(world, crop=24, hflip=True, seed=1)
+    for i in (0, 13, 50):
+        assert all(torch.equal(x, y) for x, y in zip(a[i], b[i]))
+    w0 = [a.window(i) for i in range(20)]
+    a.set_epoch(1)
+    assert [a.window(i) for i in range(20)] != w0
+    t = make(world, split="test", crop=24)
+    assert t.window(3) == ((MW - 24) // 2, (MH - 24) // 2, 24, 24) == t.window(3)  # centre, fixed
+
+
+def test_from_summary_and_loader(world):
+    tmp, _, _ = world
+    ds = PairDataset.from_summary(tmp / "summary.json", split="train", crop=16, seed=2)
+    ref = make(world, crop=16, seed=2)
+    assert len(ds) == len(ref) == 80
+    assert all(torch.equal(x, y) for x, y in zip(ds[11], ref[11]))
+    batch = next(iter(torch.utils.data.DataLoader(ds, batch_size=4)))
+    assert batch[0].shape == (4, 5, 3, 16, 16) and batch[1].shape == (4, 3, 16, 16)
+    # pickling (spawned DataLoader workers) reopens the stores instead of copying them
+    blob = pickle.dumps(ds)
+    assert len(blob) < 100_000
+    back = pickle.loads(blob)
+    assert isinstance(back.clean["a"], np.memmap)
+    assert all(torch.equal(x, y) for x, y in zip(back[11], ref[11]))
+    with pytest.raises(IndexError):
+        ds[len(ds)]
+    with pytest.raises(ValueError, match="odd"):
+        make(world, frames=4)

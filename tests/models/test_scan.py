@@ -1,0 +1,146 @@
+"""The selective-scan back ends against the sequential reference: outputs, gradients, safety."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from marinesnow.models.scan import (
+    available_backends,
+    default_chunk,
+    selective_scan,
+    selective_scan_chunked,
+    selective_scan_reference,
+)
+
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
+
+
+def rel(a: torch.Tensor, b: torch.Tensor) -> float:
+    a, b = a.detach().double(), b.detach().double()
+    return float((a - b).norm() / b.norm().clamp_min(1e-30))
+
+
+def operands(rng: torch.Generator, b, d, L, n, g, *, D=True, z=True, bias=True, grouped=True, delta_scale=0.5):
+    def r(*shape, scale=1.0, shift=0.0):
+        return (torch.randn(*shape, generator=rng) * scale + shift).requires_grad_()
+
+    B_shape = (b, g, n, L) if grouped else (b, n, L)
+    return {
+        "u": r(b, d, L), "delta": r(b, d, L, scale=delta_scale),
+        "A": (-torch.rand(d, n, generator=rng) * 4 - 0.05).requires_grad_(),
+        "B": r(*B_shape), "C": r(*B_shape),
+        "D": r(d) if D else None, "z": r(b, d, L) if z else None, "delta_bias": r(d, scale=0.3) if bias else None,
+    }
+
+
+def run(fn, ops, softplus=True, **kw):
+    out = fn(ops["u"], ops["delta"], ops["A"], ops["B"], ops["C"], ops["D"], ops["z"], ops["delta_bias"],
+             softplus, **kw)
+    w = torch.randn(out.shape, generator=torch.Generator().manual_seed(7))
+    leaves = [v for v in ops.values() if v is not None]
+    grads = torch.autograd.grad((out * w).sum(), leaves)
+    return out, grads
+
+
+# Random shapes: lengths that are and are not multiples of the chunk, chunks of 1, of L, beyond L.
+CASES = []
+_g = torch.Generator().manual_seed(2024)
+for i in range(14):
+    g = [1, 2, 4][i % 3]
+    d = g * int(torch.randint(1, 4, (1,), generator=_g))
+    L = int(torch.randint(1, 70, (1,), generator=_g))
+    chunk = [None, 1, 3, 7, L, L + 5, 16][i % 7]
+    CASES.append((1 + i % 2, d, L, int(torch.randint(1, 9, (1,), generator=_g)), g, chunk, i))
+
+
+@pytest.mark.parametrize("b,d,L,n,g,chunk,seed", CASES)
+def test_chunked_equals_reference_outputs_and_gradients(b, d, L, n, g, chunk, seed):
+    opts = dict(D=seed % 2 == 0, z=seed % 3 != 0, bias=seed % 4 != 1, grouped=seed % 5 != 0 or g == 1)
+    if not opts["grouped"]:
+        g = 1
+    ops = operands(torch.Generator().manual_seed(seed), b, d, L, n, g, **opts)
+    softplus = seed % 6 != 5
+    ref, ref_g = run(selective_scan_reference, ops, softplus)
+    out, out_g = run(selective_scan_chunked, ops, softplus, chunk=chunk)
+    assert out.shape == ref.shape == (b, d, L)
+    assert rel(out, ref) <= 1e-5
+    for name, x, y in zip([k for k, v in ops.items() if v is not None], out_g, ref_g):
+        assert x.shape == y.shape
+        assert rel(x, y) <= 1e-5, name
+
+
+@pytest.mark.parametrize("L,chunk", [(300, 37), (2000, None)])
+def test_chunked_equals_reference_at_longer_lengths(L, chunk):
+    # many chunks, a padded last one, and backward segments that do not divide the chunk
+    ops = operands(torch.Generator().manual_seed(L), 2, 4, L, 6, 2)
+    ref, ref_g = run(selective_scan_reference, ops)
+    out, out_g = run(selective_scan_chunked, ops, chunk=chunk)
+    assert rel(out, ref) <= 1e-5
+    for name, x, y in zip([k for k, v in ops.items() if v is not None], out_g, ref_g):
+        assert rel(x, y) <= 1e-5, name
+
+
+def test_default_chunk_keeps_a_step_in_cache_with_enough_chunks():
+    from marinesnow.models import scan_chunked as scan
+
+    for L, state in [(16384, 2048), (4096, 4096), (1024, 8192), (256, 16384), (20, 64), (5, 1), (1, 1)]:
+        T = default_chunk(L, state)
+        nc = -(-L // T)
+        assert 1 <= T <= L and nc * T >= L
+        assert T <= -(-L // min(L, scan._MIN_CHUNKS))  # no longer than 16 chunks would make them
+        assert nc * state <= max(scan._SLICE_ELEMENTS, min(L, scan._MIN_CHUNKS) * state)
+    assert default_chunk(16384, 2048) == 256  # the bench's shape: the measured best
+
+
+def test_last_state_matches():
+    ops = operands(torch.Generator().manual_seed(3), 2, 4, 29, 5, 2)
+    with torch.no_grad():
+        y1, h1 = selective_scan_reference(*ops.values(), True, True)
+        y2, h2 = selective_scan_chunked(*ops.values(), True, True, chunk=6)
+    assert h2.shape == (2, 4, 5) and rel(h2, h1) <= 1e-5 and rel(y2, y1) <= 1e-5
+
+
+@pytest.mark.parametrize("chunk", [1, 8, 64, 256])
+def test_chunked_is_finite_where_the_decay_underflows(chunk):
+    # Δ ≈ 30 and A down to -16: a chunk decays by up to e^-120000. The log-space cumsum form
+    # would need exp(+120000) (inf, then inf·0 = NaN); the chunked scan only multiplies decays.
+    rng = torch.Generator().manual_seed(5)
+    ops = operands(rng, 1, 4, 256, 16, 2, delta_scale=0.0)
+    with torch.no_grad():
+        ops["delta"].fill_(30.0)
+        ops["A"].copy_(-torch.arange(1, 17).float().repeat(4, 1))
+    ref, ref_g = run(selective_scan_reference, ops)
+    out, out_g = run(selective_scan_chunked, ops, chunk=chunk)
+    assert torch.isfinite(out).all() and all(torch.isfinite(x).all() for x in out_g)
+    assert rel(out, ref) <= 1e-5
+    for x, y in zip(out_g, ref_g):
+        assert rel(x, y) <= 1e-5
+
+
+def test_dispatch_and_errors():
+    ops = operands(torch.Generator().manual_seed(1), 1, 2, 10, 3, 1)
+    args = [ops[k] for k in ("u", "delta", "A", "B", "C")]
+    with torch.no_grad():
+        auto = selective_scan(*args, backend="auto")
+        assert rel(auto, selective_scan(*args, backend="reference")) <= 1e-5
+    assert "chunked" in available_backends("cpu") and "mamba_ssm" not in available_backends("cpu")
+    with pytest.raises(ValueError, match="unknown selective-scan back end"):
+        selective_scan(*args, backend="cuda-magic")
+    with pytest.raises(RuntimeError, match="mamba_ssm"):
+        selective_scan(*args, backend="mamba_ssm")
+    with pytest.raises(ValueError, match="groups"):
+        selective_scan(args[0], args[1], args[2], torch.zeros(1, 3, 3, 10), torch.zeros(1, 3, 3, 10))
+    assert default_chunk(16384, 2048) * 128 >= 16384 and default_chunk(1) == 1
+
+
+@pytest.mark.skipif("mamba_ssm" not in available_backends("cuda" if torch.cuda.is_available() else "cpu"),
+                    reason="mamba_ssm's CUDA kernel is not importable here")
+def test_mamba_ssm_equals_reference():  # runs on a GPU machine with mamba_ssm installed
+    ops = operands(torch.Generator().manual_seed(11), 2, 8, 300, 16, 4)
+    ops = {k: (v.detach().cuda().requires_grad_() if v is not None else None) for k, v in ops.items()}
+    ref, ref_g = run(selective_scan_reference, ops)
+    out, out_g = run(lambda *a: selective_scan(*a, backend="mamba_ssm"), ops)
+    assert rel(out, ref) <= 1e-4
+    for x, y in zip(out_g, ref_g):
+        assert rel(x, y) <= 1e-3

@@ -1,0 +1,478 @@
+"""The synthetic footage: ground truth that agrees with the rendered pixels.
+
+Small frames and few of them (the whole file runs in well under a minute on two cores); no
+mocks: every test renders with the real renderer.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import yaml
+
+from marinesnow.clips import video
+from marinesnow.errors import UserError
+from marinesnow.sim import DEFAULTS, Recording, raycast, resolve_spec, simulate_recording
+from marinesnow.sim.camera import read_tum
+from marinesnow.sim.noise import gaussian_field, normal_table
+from marinesnow.sim.snow import STAMPS, Particles, footprint_radius, power_law_cdf, sample_diameters, splat
+
+REPO = Path(__file__).resolve().parents[2]
+
+TINY = {"width": 96, "height": 64, "duration_s": 0.4, "max_range_m": 5.0, "depth_every": 2,
+        "start_x_m": 34, "snow": {"density_per_m3": 600}}
+
+
+def rotation_angle_deg(R: np.ndarray) -> float:
+    return float(np.degrees(np.arccos(np.clip((np.trace(R) - 1) / 2, -1, 1))))
+
+
+@pytest.fixture(scope="module")
+def tiny_recording(tmp_path_factory) -> tuple[Path, dict]:
+    out = tmp_path_factory.mktemp("sim") / "tiny"
+    meta = simulate_recording(TINY, out, "tiny")
+    return out, meta
+
+
+# ---------------------------------------------------------------------------- outputs
+
+
+def test_outputs_are_complete_and_consistent(tiny_recording):
+    out, meta = tiny_recording
+    n = meta["frame_count"]
+    assert n == 4
+    snowy = video.read_video(out / "video.mkv")
+    clean = video.read_video(out / "clean.mkv")
+    assert snowy.shape == clean.shape == (n, 64, 96, 3)
+    intr = json.loads((out / "intrinsics.json").read_text())
+    assert (intr["width"], intr["height"]) == (96, 64)
+    assert intr["fx"] > 0 and intr["cx"] == pytest.approx(47.5)
+    times, poses = read_tum(out / "poses.txt")
+    assert len(poses) == n and np.allclose(times, np.arange(n) / 10)
+    for R, _ in poses:
+        assert np.allclose(R.T @ R, np.eye(3), atol=1e-6) and np.linalg.det(R) == pytest.approx(1, abs=1e-6)
+    depth = np.load(out / "depth.npz")
+    assert list(depth["frames"]) == [0, 2]
+    assert depth["depth"].shape == (2, 64, 96) and depth["depth"].dtype == np.float32
+    snow = np.load(out / "snow.npz")
+    assert snow["alpha"].shape == (n, 64, 96) and snow["alpha"].dtype == np.uint8
+    assert snow["visible"].shape == (n,) and snow["particles"].shape[1] == 7
+    assert np.array_equal(np.bincount(snow["particles"][:, 0].astype(int), minlength=n), snow["visible"])
+    assert snow["visible"].min() > 0, "heavy snow: every frame shows particles"
+    assert meta["spec"]["snow"]["density_per_m3"] == 600 and meta["seeds"]["snow"] == DEFAULTS["snow"]["seed"]
+
+
+def test_rerun_is_byte_identical(tiny_recording, tmp_path):
+    out, _ = tiny_recording
+    again = tmp_path / "tiny"
+    simulate_recording(TINY, again, "tiny")
+    for name in sorted(p.name for p in out.iterdir()):
+        assert (out / name).read_bytes() == (again / name).read_bytes(), name
+
+
+def test_another_particle_seed_changes_only_the_snow(tiny_recording, tmp_path):
+    out, _ = tiny_recording
+    spec = {**TINY, "snow": {**TINY["snow"], "seed": 99}}
+    other = tmp_path / "other"
+    simulate_recording(spec, other, "tiny")
+    assert (out / "clean.mkv").read_bytes() == (other / "clean.mkv").read_bytes()
+    assert (out / "video.mkv").read_bytes() != (other / "video.mkv").read_bytes()
+
+
+def test_a_failed_render_leaves_nothing(tmp_path):
+    with pytest.raises(UserError, match="snow.size_min_mm"):
+        simulate_recording({**TINY, "snow": {"size_min_mm": 20.0}}, tmp_path / "bad", "bad")
+    assert not any(tmp_path.iterdir())
+
+
+# ---------------------------------------------------------------------------- the snow layer
+
+
+def test_snowy_frame_differs_from_its_clean_twin_only_where_particles_are():
+    rec = Recording(resolve_spec(TINY))
+    changed_total = 0
+    for fr in rec.frames(0, 3):
+        diff = np.any(fr.snowy != fr.clean, axis=-1)
+        assert not diff[fr.alpha == 0].any(), "pixels without snow must be the clean twin's, bit for bit"
+        # and the snow layer is not empty where particles are bright
+        strong = fr.alpha > 0.05
+        assert strong.any() and diff[strong].mean() > 0.9
+        changed_total += diff.sum()
+        # every visible particle brightens the pixel at its centre
+        for u, v, *_ in fr.particles[fr.particles[:, 5] > 0.05]:
+            iu, iv = int(round(u)), int(round(v))
+            if 0 <= iu < 96 and 0 <= iv < 64:
+                assert fr.snowy[iv, iu].astype(int).sum() > fr.clean[iv, iu].astype(int).sum()
+    assert changed_total > 0
+
+
+def test_hover_background_is_static_at_noise_level():
+    spec = resolve_spec({**TINY, "path": "hover", "duration_s": 1.5, "width": 128, "height": 72,
+                         "snow": {"density_per_m3": 300}})
+    rec = Recording(spec)
+    frames = list(rec.frames())
+    poses = [f.pose for f in frames]
+    # the camera does not move at all (jitter_px 0)...
+    for R, c in poses[1:]:
+        assert np.array_equal(R, poses[0][0]) and np.array_equal(c, poses[0][1])
+    snowy = np.stack([f.snowy for f in frames]).astype(np.float32)
+    clean = np.stack([f.clean for f in frames]).astype(np.float32)
+    alpha = np.stack([f.alpha for f in frames])
+    med = np.median(snowy, axis=0)
+    resid = snowy - med
+    away = (alpha < 1e-3)[..., None].repeat(3, -1)
+    # Expected: sensor noise (std from the noise model at the pixel's level) plus the median's
+    # own noise (about 1.25 sigma / sqrt(n)) plus a little lamp flicker.
+    s = spec["sensor"]
+    y = clean.mean(0) / 255
+    sigma = np.sqrt(s["noise_shot"] * y + s["noise_read"] ** 2) * 255
+    expected = np.sqrt(np.mean(sigma ** 2) * (1 + 1.57 / len(frames)))
+    measured = float(resid[away].std())
+    assert 0.7 * expected < measured < 1.3 * expected, (measured, expected)
+    # ...and the residual is large where particles are.
+    strong = (alpha > 0.05)[..., None].repeat(3, -1)
+    assert strong.sum() > 50 and np.abs(resid[strong]).mean() > 3 * measured
+
+
+def test_hover_jitter_stays_sub_pixel():
+    spec = resolve_spec({**TINY, "path": "hover", "duration_s": 3.0, "camera": {"jitter_px": 0.3}})
+    rec = Recording(spec)
+    R0 = rec.poses[0][0]
+    shifts = [np.radians(rotation_angle_deg(R.T @ R0)) * rec.intr.fx for R, _ in rec.poses]
+    assert 0 < max(shifts) < 1.0
+
+
+def test_particle_sizes_follow_the_power_law():
+    rng = np.random.default_rng(0)
+    d = sample_diameters(rng, 20000, 0.4e-3, 15e-3, 2.7)
+    assert d.min() >= 0.4e-3 and d.max() <= 15e-3
+    # Kolmogorov-Smirnov distance to the parametric CDF (critical value at 1 %: 1.63/sqrt(n))
+    d.sort()
+    ecdf = np.arange(1, d.size + 1) / d.size
+    ks = np.abs(ecdf - power_law_cdf(d, 0.4e-3, 15e-3, 2.7)).max()
+    assert ks < 1.63 / np.sqrt(d.size)
+    # heavy-tailed: most tiny, a few large
+    assert np.median(d) < 0.8e-3 and (d > 5e-3).mean() > 0.002
+    # the maximum-likelihood slope recovers the parameter
+    slopes = np.linspace(2.0, 3.4, 141)
+    ll = [np.sum(np.log((s - 1) / (0.4e-3 ** (1 - s) - 15e-3 ** (1 - s))) - s * np.log(d)) for s in slopes]
+    assert abs(slopes[int(np.argmax(ll))] - 2.7) < 0.05
+
+
+def test_particle_population_density_sizes_and_albedo():
+    p = resolve_spec({"snow": {"density_per_m3": 400, "albedo_sigma": 0.3, "albedo_median": 0.4}})["snow"]
+    parts = Particles(p, np.zeros(3), np.array([1.0, 0.0, 0.0]))
+    # Inside the smallest cube all size classes overlap: there the full distribution holds.
+    L = p["box_m"][0]
+    centre = Particles.box_centre(np.zeros(3), np.array([1.0, 0, 0]), L)
+    inner = np.all(np.abs(parts.wrapped(np.zeros(3), np.array([1.0, 0, 0])).T - centre) < L / 2 * 0.999, axis=1)
+    n = inner.sum()
+    expected = p["density_per_m3"] * L ** 3
+    assert abs(n - expected) < 4 * np.sqrt(expected)
+    d = np.sort(parts.diam[inner])
+    ks = np.abs(np.arange(1, n + 1) / n - power_law_cdf(d, p["size_min_mm"] * 1e-3, p["size_max_mm"] * 1e-3,
+                                                        p["size_slope"])).max()
+    assert ks < 1.63 / np.sqrt(n)
+    la = np.log(parts.albedo[parts.albedo < 1.0])
+    assert abs(np.median(la) - np.log(0.4)) < 0.02 and abs(la.std() - 0.3) < 0.02
+
+
+def test_particles_drift_in_all_directions_not_falling():
+    p = resolve_spec({"snow": {"density_per_m3": 50, "current_mps": [0.0, 0.0, 0.0]}})["snow"]
+    parts = Particles(p, np.zeros(3), np.array([1.0, 0.0, 0.0]))
+    start = parts.pos.copy()
+    for _ in range(20):
+        parts.advance(0.1)
+    step = (parts.pos - start).T
+    # turbulent, isotropic, slow: comparable spread on every axis; the net sinking is the
+    # small configured speed, much less than the turbulent spread (not falling rain)
+    spread = step.std(0)
+    assert spread.min() > 0.5 * spread.max()
+    sink = -p["sink_mps"] * 2.0
+    assert abs(step[:, 2].mean() - sink) < 4 * spread[2] / np.sqrt(len(step))
+    assert spread[2] > 3 * abs(sink)
+    assert 0.005 < float(np.sqrt((step ** 2).sum(1)).mean()) < 0.1  # centimetres in 2 s
+
+
+def test_particle_image_conserves_energy_and_blurs_with_defocus():
+    H, W = 120, 160
+    depth = np.zeros((H, W), np.float32)  # open water behind
+    optics = {"aperture_m": 0.012, "focus_m": 1.6, "psf_px": 0.6}
+    fx = 100.0
+    zs = np.array([0.3, 0.8, 1.6, 3.0])
+    diam = np.full(4, 2e-3)
+    radius, r_g = footprint_radius(diam, zs, fx, optics)
+    # in focus: the lens blur; away from focus the disc grows (fastest towards the camera)
+    assert radius[2] == pytest.approx(np.hypot(r_g[2], 0.6))
+    assert radius[0] > radius[1] > radius[2] and radius[3] > radius[2]
+    a = np.array([[40.0, 60.0], [80.0, 30.0], [120.0, 60.0], [80.0, 90.0]])
+    b = a + np.array([[6.0, 0.0], [0, 0], [0, 0], [0, 3.0]])  # two move during the exposure
+    area = np.pi * r_g ** 2
+    rad = np.array([[1.0, 0.9, 0.8], [0.5, 0.5, 0.5], [0.2, 0.3, 0.4], [2.0, 2.0, 2.0]])
+    S, A, kmax = splat(a, b, radius, area, rad, zs, depth)
+    assert S.sum(axis=(0, 1)) == pytest.approx((rad * area[:, None]).sum(0), rel=1e-4)
+    assert A.sum() == pytest.approx(area.sum(), rel=1e-4)
+    # a blurred particle's peak is lower; a moving one is smeared along its motion
+    assert kmax[0] < kmax[1] < kmax[2]
+    # hidden behind a surface in front of it: not drawn
+    wall = np.full((H, W), 0.5, np.float32)
+    S2, A2, _ = splat(a, b, radius, area, rad, zs, wall)
+    assert A2.sum() == pytest.approx(area[0], rel=1e-4)  # only the particle at 0.3 m is in front
+
+
+def reference_splat(a, b, radius, area, radiance, z, depth, rim):
+    """Slow obvious splatting: one particle at a time, float64, every pixel of its stamp."""
+    H, W = depth.shape
+    S = np.zeros((H, W, 3))
+    A = np.zeros((H, W))
+    kmax = np.zeros(len(radius))
+    for i in range(len(radius)):
+        r = np.sqrt(np.float32(radius[i]) ** 2 + np.float32(0.25))
+        seg = (b[i] - a[i]).astype(np.float32)
+        soft = 0.6 + 0.45 * r
+        size = 2 * np.ceil(r + 0.5 * soft + 0.5 * np.hypot(*seg) + 1.0) + 1
+        if size > STAMPS[-1]:
+            continue
+        s = next(s for s in STAMPS if s >= size)
+        cx, cy = np.floor(0.5 * (a[i] + b[i]).astype(np.float32)).astype(int)
+        ys, xs = np.mgrid[cy - s // 2:cy + s // 2 + 1, cx - s // 2:cx + s // 2 + 1]
+        q = np.stack([xs - a[i][0], ys - a[i][1]], -1)
+        tt = np.clip((q @ seg) / max(seg @ seg, 1e-12), 0, 1)
+        dist = np.linalg.norm(q - tt[..., None] * seg, axis=-1)
+        k = np.clip((r - dist) / soft + 0.5, 0, 1)
+        if r > 2.0:  # the rim of a defocused disc
+            k = k * (1 + rim * np.clip((r - 2.0) / 4.0, 0, 1) * np.clip(dist / r, 0, 1) ** 4)
+        k /= max(k.sum(), 1e-12)
+        kmax[i] = k.max()
+        for (y, x), kv in np.ndenumerate(k):
+            py, px = ys[y, x], xs[y, x]
+            if 0 <= py < H and 0 <= px < W and (depth[py, px] == 0 or z[i] < depth[py, px]):
+                A[py, px] += kv * area[i]
+                S[py, px] += kv * area[i] * radiance[i]
+    return S, A, kmax
+
+
+def test_splat_matches_the_slow_reference():
+    rng = np.random.default_rng(5)
+    H, W, n = 48, 64, 60
+    a = rng.uniform([-10, -10], [W + 10, H + 10], (n, 2))
+    b = a + rng.normal(0, 2, (n, 2))
+    radius = np.exp(rng.uniform(np.log(0.2), np.log(9.0), n))  # a few of each stamp size
+    area = rng.uniform(0.01, 3.0, n)
+    rad = rng.uniform(0, 2, (n, 3))
+    z = rng.uniform(0.2, 4.0, n)
+    depth = np.where(rng.uniform(size=(H, W)) < 0.3, 0, rng.uniform(0.5, 3.0, (H, W))).astype(np.float32)
+    S, A, kmax = splat(a, b, radius, area, rad, z, depth, rim=0.15)
+    Sr, Ar, kr = reference_splat(a, b, radius, area, rad, z, depth, rim=0.15)
+    assert A.sum() > 10 and (A > 0).sum() > 500  # discs of every size, on screen and off it
+    # float32 kernels against float64: they differ only at the discs' edges, by ~1e-7 of a disc
+    assert np.allclose(S, Sr, rtol=1e-4, atol=1e-5) and np.allclose(A, Ar, rtol=1e-4, atol=1e-5)
+    assert np.allclose(kmax, kr, rtol=1e-4, atol=1e-7)
+
+
+def test_gaussian_field_is_standard_normal_and_reproducible():
+    q = normal_table()
+    assert q.dtype == np.float32 and np.all(np.diff(q) > 0)
+    assert abs(float(np.mean(q.astype(np.float64) ** 2)) - 1) < 1e-6 and abs(float(q.mean())) < 1e-6
+    z = gaussian_field(np.random.default_rng(3), (300, 400, 3))
+    assert z.shape == (300, 400, 3) and z.dtype == np.float32
+    assert np.array_equal(z, gaussian_field(np.random.default_rng(3), (300, 400, 3)))
+    assert not np.array_equal(z, gaussian_field(np.random.default_rng(4), (300, 400, 3)))
+    # against the exact normal: moments, quantiles (Kolmogorov distance), no correlation
+    zf = z.ravel().astype(np.float64)
+    assert abs(zf.mean()) < 0.005 and abs(zf.std() - 1) < 0.005
+    from statistics import NormalDist
+    xs = np.linspace(-3, 3, 61)
+    emp = np.searchsorted(np.sort(zf), xs) / zf.size
+    assert np.abs(emp - np.array([NormalDist().cdf(x) for x in xs])).max() < 0.003
+    assert abs(np.corrcoef(z[:, :-1].ravel(), z[:, 1:].ravel())[0, 1]) < 0.01
+    assert abs(np.corrcoef(z[..., 0].ravel(), z[..., 1].ravel())[0, 1]) < 0.01
+
+
+def test_fast_ray_kernels_match_their_obvious_versions():
+    rng = np.random.default_rng(7)
+    for n in (1, 4096, 2 * raycast.REMAP_COLS + 123, 40_000):
+        a = rng.standard_normal(n).astype(np.float32)
+        b = rng.standard_normal(n).astype(np.float32)
+        b[::7] = np.inf
+        cond = rng.uniform(size=n) < 0.4
+        assert np.array_equal(raycast._sel(raycast._mask(cond), a, b), np.where(cond, a, b))
+        neg = rng.uniform(size=(9, n)) < 0.15
+        assert np.array_equal(raycast._leading(neg), np.where(neg.any(0), np.argmax(neg, 0), 9))
+    # bilinear lookups of long and 1-D maps (blocks of REMAP_COLS and a short rest) agree with
+    # one lookup per point, for one and several channels
+    for src in (rng.standard_normal((50, 70)).astype(np.float32), rng.standard_normal((50, 70, 4)).astype(np.float32)):
+        for shape in ((2 * raycast.REMAP_COLS + 123,), (3, 11_000), (5, 7)):
+            gx = rng.uniform(-2, 72, shape).astype(np.float32)
+            gy = rng.uniform(-2, 52, shape).astype(np.float32)
+            got = raycast._remap(src, gx, gy)
+            assert got.shape == shape + src.shape[2:]
+            pick = rng.choice(gx.size, min(300, gx.size), replace=False)
+            for i in pick:
+                x, y = gx.reshape(-1)[i:i + 1, None], gy.reshape(-1)[i:i + 1, None]
+                one = cv2.remap(src, x, y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+                assert np.array_equal(got.reshape((-1,) + src.shape[2:])[i], one.reshape(src.shape[2:]))
+
+
+def test_near_particles_are_larger_and_brighter():
+    spec = resolve_spec({**TINY, "width": 160, "height": 90, "duration_s": 0.2, "snow": {"density_per_m3": 800}})
+    tab = np.concatenate([f.particles for f in Recording(spec).frames()])
+    z, radius, contrast = tab[:, 2], tab[:, 3], tab[:, 5]
+    near, far = z < 0.6, (z > 1.5) & (z < 3.0)
+    assert near.sum() > 5 and far.sum() > 5
+    assert np.median(radius[near]) > 2 * np.median(radius[far])
+    assert np.median(contrast[near]) > np.median(contrast[far])
+
+
+# ---------------------------------------------------------------------------- geometry
+
+
+@pytest.fixture(scope="module")
+def survey_frame():
+    spec = resolve_spec({"duration_s": 0.1, "width": 320, "height": 180, "start_x_m": 6.0, "max_range_m": 7.0})
+    rec = Recording(spec)
+    R, c = rec.poses[0]
+    L, depth = rec.background(R, c)
+    Rf = R.astype(np.float32)
+    d = tuple(Rf[i, 0] * rec.ru + Rf[i, 1] * rec.rv + Rf[i, 2] for i in range(3))
+    return rec, R, c, depth, d
+
+
+def test_depth_agrees_with_the_geometry(survey_frame):
+    rec, R, c, depth, d = survey_frame
+    t_cy, which, axial = raycast.cylinder_hits(c, d, rec.tile.cylinders, rec.max_range)
+    seen = depth > 0
+    assert seen.mean() > 0.8
+    on_cyl = seen & np.isclose(depth, t_cy, rtol=0, atol=1e-5)
+    on_ground = seen & ~on_cyl
+    assert on_cyl.mean() > 0.03, "the pipeline is in view"
+    # every seabed pixel's 3-D point lies on the heightfield ...
+    P = [c[i] + depth * d[i] for i in range(3)]
+    h = raycast.sample(rec.tile, rec.tile.height, P[0][on_ground], P[1][on_ground])
+    resid = np.abs(P[2][on_ground] - h)
+    assert np.percentile(resid, 99) < 1e-3 and np.median(resid) < 1e-4
+    # ... every cylinder pixel's on its cylinder ...
+    for i in np.unique(which[on_cyl]):
+        m = on_cyl & (which == i)
+        cy = rec.tile.cylinders[i]
+        p = np.stack([P[0][m], P[1][m], P[2][m]], 1) - cy.a
+        r = np.linalg.norm(p - (p @ cy.u)[:, None] * cy.u, axis=1)
+        assert np.abs(r - cy.radius).max() < 1e-3
+    # ... and it is the first surface along the ray: the slow reference agrees, within a
+    # fraction of the pixel's footprint (relief narrower than two pixels may be stepped over)
+    rng = np.random.default_rng(1)
+    ii, jj = np.nonzero(on_ground & (t_cy == np.inf))
+    pick = rng.choice(len(ii), 150, replace=False)
+    ok = 0
+    for k in pick:
+        i, j = ii[k], jj[k]
+        ray = np.array([d[0][i, j], d[1][i, j], d[2][i, j]], np.float64)
+        ref = raycast.reference_hit(c, ray, rec.tile, rec.max_range, step=0.0005)
+        foot = depth[i, j] / rec.intr.fx / max(-ray[2] / np.linalg.norm(ray), 0.1)
+        ok += abs(depth[i, j] - ref) <= max(0.003, 0.5 * foot)
+    assert ok >= 0.97 * len(pick)
+
+
+def test_poses_agree_with_the_rendered_motion():
+    """Relative rotation from SIFT matches + essential matrix vs the ground-truth poses."""
+    spec = resolve_spec({"duration_s": 1.1, "start_x_m": 6.0, "max_range_m": 7.0, "snow": {"density_per_m3": 20},
+                         "path_seed": 2, "camera": {"wander": {"yaw_deg": 10.0, "pitch_deg": 5.0}}})
+    rec = Recording(spec)
+    a, b = 0, 10
+    R0, c0 = rec.poses[a]
+    R1, c1 = rec.poses[b]
+    f0 = next(rec.frames(a, a + 1)).clean
+    f1 = next(rec.frames(b, b + 1)).clean
+    R_gt = R1.T @ R0            # camera a -> camera b
+    assert rotation_angle_deg(R_gt) > 1.5, "the test needs real rotation between the frames"
+    sift = cv2.SIFT_create()
+    g0, g1 = (cv2.cvtColor(f, cv2.COLOR_RGB2GRAY) for f in (f0, f1))
+    k0, d0 = sift.detectAndCompute(g0, None)
+    k1, d1 = sift.detectAndCompute(g1, None)
+    matches = [m for m, n in cv2.BFMatcher().knnMatch(d0, d1, k=2) if m.distance < 0.75 * n.distance]
+    assert len(matches) > 100, "the scene has texture to match"
+    p0 = np.float64([k0[m.queryIdx].pt for m in matches])
+    p1 = np.float64([k1[m.trainIdx].pt for m in matches])
+    K = rec.intr.K
+    E, inl = cv2.findEssentialMat(p0, p1, K, method=cv2.RANSAC, prob=0.9999, threshold=0.5)
+    _, R_est, t_est, _ = cv2.recoverPose(E, p0, p1, K, mask=inl)
+    assert rotation_angle_deg(R_est.T @ R_gt) < 1.0
+    # the translation direction agrees too (up to scale)
+    t_gt = R1.T @ (c0 - c1)
+    cosang = float(t_est.ravel() @ t_gt / np.linalg.norm(t_gt))
+    assert cosang > 0.95
+
+
+# ---------------------------------------------------------------------------- config and CLI
+
+
+def test_bad_specs_name_the_key():
+    with pytest.raises(UserError, match=r"simulate.recordings.x.snow.densty"):
+        resolve_spec({"snow": {"densty": 3}}, "simulate.recordings.x")
+    with pytest.raises(UserError, match=r"\.path: must be one of survey, hover"):
+        resolve_spec({"path": "orbit"}, "r")
+    with pytest.raises(UserError, match=r"\.fps: must be positive"):
+        resolve_spec({"fps": 0}, "r")
+    with pytest.raises(UserError, match=r"water.attenuation_per_m: must be a list of 3 numbers"):
+        resolve_spec({"water": {"attenuation_per_m": [0.1, 0.2]}}, "r")
+    assert resolve_spec({"preset": "paper"})["width"] == 2048
+
+
+def test_schema_documents_every_spec_key():
+    schema = yaml.safe_load((REPO / "workflow" / "schemas" / "config.schema.yaml").read_text())
+    rec = schema["properties"]["simulate"]["properties"]["recordings"]["additionalProperties"]
+
+    def keys(d: dict, s: dict, where=""):
+        assert set(d) == set(s["properties"]), where
+        for k, v in d.items():
+            if isinstance(v, dict):
+                keys(v, s["properties"][k], f"{where}.{k}")
+
+    keys(DEFAULTS, rec)
+
+
+def test_demo_config_renders_valid_specs():
+    cfg = yaml.safe_load((REPO / "config" / "config.yaml").read_text())
+    recs = cfg["simulate"]["recordings"]
+    assert {"survey_lowsnow", "hover_heavysnow", "eval_heavy", "eval_light"} <= set(recs)
+    full = {n: resolve_spec(s, n) for n, s in recs.items()}
+    assert full["survey_lowsnow"]["duration_s"] >= 40 and full["hover_heavysnow"]["duration_s"] >= 20
+    assert full["hover_heavysnow"]["path"] == "hover"
+    for name in ("eval_heavy", "eval_light"):
+        e = full[name]
+        # a stretch of the scene the training footage (survey and hover, with what they see
+        # ahead, up to max_range_m) does not show
+        for train in ("survey_lowsnow", "hover_heavysnow"):
+            t = full[train]
+            reach = t["start_x_m"] + 1.25 * t["camera"]["speed_mps"] * t["duration_s"] * (t["path"] == "survey")
+            assert e["start_x_m"] > reach + t["max_range_m"], (name, train)
+        assert e["snow"]["seed"] not in (full["survey_lowsnow"]["snow"]["seed"], full["hover_heavysnow"]["snow"]["seed"])
+    assert full["eval_heavy"]["snow"]["density_per_m3"] > 4 * full["eval_light"]["snow"]["density_per_m3"]
+    assert any(s["preset"] == "paper" and s["optional"] for s in full.values())
+    for s in full.values():
+        if s["preset"] == "demo":
+            assert (s["width"], s["height"], s["fps"]) == (640, 360, 10)
+
+
+def test_cli_preview_and_errors(tmp_path):
+    cfg = {"simulate": {"out_dir": str(tmp_path / "demo"), "recordings": {
+        "a": {**TINY, "duration_s": 0.2},
+        "b": {**TINY, "path": "hover", "duration_s": 0.2, "optional": True}}}}
+    path = tmp_path / "c.yaml"
+    path.write_text(yaml.safe_dump(cfg))
+    exe = [sys.executable, "-m", "marinesnow.cli", "simulate", "--config", str(path)]
+    r = subprocess.run(exe + ["--preview", str(tmp_path / "sheet.png")], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    sheet = cv2.imread(str(tmp_path / "sheet.png"))
+    assert sheet.shape[0] > 2 * 300 and sheet.shape[1] > 2 * 560  # two rows, clean | snowy
+    r = subprocess.run(exe + ["-q"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "demo" / "a" / "video.mkv").exists() and not (tmp_path / "demo" / "b").exists()
+    r = subprocess.run(exe + ["--only", "nope"], capture_output=True, text=True)
+    assert r.returncode == 2 and "has no 'nope'" in r.stderr and "Traceback" not in r.stderr

@@ -1,0 +1,76 @@
+"""The whole embedded demo, as `make report` runs it, in a temporary copy of the workflow.
+
+One end-to-end run of `snakemake -j2 results/report.html` on config/config.yaml: render the
+demo footage, cut the clips, build the pseudo-ground-truth dataset, train the tiny model,
+enhance and measure the evaluation sequences, write the report. Slow (minutes) on purpose:
+it is the check that the README's first command works.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+
+import pytest
+from workflow_util import copy_workflow, planned_jobs, snakemake
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory):
+    work = copy_workflow(tmp_path_factory.mktemp("demo") / "repo")
+    snakemake(work, "-j2", "results/report.html", timeout=3600)
+    return work
+
+
+def test_demo_report_has_every_stage(demo):
+    page = (demo / "results" / "report.html").read_text()
+    for anchor in ("summary", "clips", "dataset", "train", "enhance", "metrics", "provenance"):
+        assert f'id="{anchor}"' in page, f"section {anchor} missing"
+    images = re.findall(r'<img src="([^"]*)"', page)
+    assert len(images) >= 20 and all(src.startswith("data:image/png;base64,") for src in images)
+    summary = json.loads((demo / "results" / "metrics" / "summary.json").read_text())
+    assert summary  # one row per method x sequence
+
+
+def test_demo_report_answers_at_a_glance_in_chromium(demo, chromium):
+    from marinesnow.report.browser import check_page
+
+    page = demo / "results" / "report.html"
+    html = page.read_text()
+    top = html[:html.index('id="metrics"')]
+    assert 'id="summary"' in top and "Does it help SLAM?" in top and "dense points (Table I)" in top
+    assert "bvimamba (ours)" in top and ("Best for mapping" in top or "For mapping" in top)
+    prov = html[html.index('id="provenance"'):]
+    for rule in ("simulate", "clips", "masks", "manifest", "train", "enhance", "metrics"):
+        assert f'<td class="l">{rule}</td>' in prov, f"no runtime for rule {rule}"
+    shot = demo / "results" / "report.png"
+    result = check_page(page, shot, chromium=chromium)
+    assert result.problems == [], result.problems
+    assert result.images >= 40 and shot.stat().st_size > 100_000
+
+
+def test_demo_model_tiled_equals_untiled(demo, one_torch_thread):
+    """The trained model, tile by tile as the demo config runs it, on a real 640x360 window
+    (larger than one tile): within 1e-4 of one untiled pass, i.e. no seams."""
+    import torch
+    import yaml
+
+    from marinesnow.clips import video
+    from marinesnow.enhance import tiling
+    from marinesnow.models.checkpoint import load_model
+
+    spec = yaml.safe_load((demo / "config" / "config.yaml").read_text())["enhance"]["methods"]["bvimamba"]
+    model = load_model(demo / "results" / "train" / "model.pt").eval()
+    frames = video.read_video(demo / "results" / "clips" / "eval" / "eval_heavy.mkv")[:model.num_frames]
+    x = torch.from_numpy(frames).permute(0, 3, 1, 2).float() / 127.5 - 1
+    assert x.shape[-1] > spec["tile"]
+    with torch.inference_mode():
+        full = model(x[None])[0]
+        tiled = tiling.tiled_apply(model, x, spec["tile"], spec["overlap"], 1)
+    assert (tiled - full).abs().max().item() <= 1e-4
+
+
+def test_demo_second_run_does_nothing(demo):
+    assert planned_jobs(demo) == {}

@@ -1,0 +1,195 @@
+"""dvc.yaml with real DVC and Snakemake, on a tiny rendered demo in a temporary git repository.
+
+One stage per phase, each running Snakemake for that phase only: `dvc repro` runs them all, a
+second runs none, a training setting reruns training and what follows it; `dvc push` to a
+folder remote and `dvc pull` in a fresh clone restore everything, so that nothing runs again
+there (no .snakemake/ metadata, checkout mtimes in any order), and an enhancement setting
+reruns enhancement, metrics and the report only (slow: about 3 minutes on 2 cores). A fast
+check that the stages' rules cover the whole pipeline runs without the slow mark.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+from workflow_util import REPO, copy_workflow, planned_jobs, snakemake, write_config
+
+BIN = Path(sys.executable).parent
+PHASES = ["simulate", "clips", "masks", "dataset", "train", "enhance", "metrics", "report"]
+# What a DVC checkout needs beside the workflow files that copy_workflow copies.
+DVC_FILES = ["dvc.yaml", ".dvcignore", ".gitignore", ".dvc/config", ".dvc/plots", "src/marinesnow"]
+
+SIM = {"width": 160, "height": 96, "max_range_m": 6.0, "depth_every": 0}
+CONFIG = {
+    "seed": 0,
+    "simulate": {"out_dir": "resources/demo", "recordings": {
+        "survey": {**SIM, "path": "survey", "duration_s": 3, "start_x_m": 0, "path_seed": 1,
+                   "snow": {"density_per_m3": 40, "seed": 11}},
+        "hover": {**SIM, "path": "hover", "duration_s": 2, "start_x_m": 21,
+                  "camera": {"altitude_m": 1.5, "heading_deg": 25, "pitch_deg": 40},
+                  "snow": {"density_per_m3": 1000, "seed": 12}},
+        "evalrec": {**SIM, "path": "survey", "duration_s": 1.6, "start_x_m": 34, "path_seed": 3, "depth_every": 2,
+                    "snow": {"density_per_m3": 600, "seed": 13}},
+    }},
+    "recordings": {n: {"path": f"resources/demo/{n}/video.mkv"} for n in ("survey", "hover", "evalrec")},
+    "clean_clips": {"ca": {"recording": "survey", "start": 0, "end": 1.5},
+                    "cb": {"recording": "survey", "start": 1.5, "end": 3}},
+    "snow_clips": {"ha": {"recording": "hover", "start": 0, "end": 2, "patches": "auto"}},
+    "eval_sequences": {"ev": {"recording": "evalrec", "start": 0, "end": 1.6}},
+    "clips": {"preview": False},
+    "masks": {"patch_size": [48, 40], "max_patches": 1, "memory_mb": 64,
+              "auto": {"scale": 2, "stride": 8, "max_moving": 0.2, "max_drift": 5.0}},
+    "dataset": {"splits": {"train": {"sequences": 3, "length": 10}, "test": {"sequences": 1, "length": 8}},
+                "holdout": {"clean": ["cb"]}, "augment": {"crop": 32}},
+    "train": {"preset": "tiny", "steps": 2, "epochs": None, "batch_size": 1, "val_every": 2, "val_items": 1,
+              "checkpoint_every": 2, "threads": 1},
+    "enhance": {"methods": {"none": {}, "median_spatial": {"k": 3},
+                            "bvimamba": {"kind": "model", "checkpoint": "results/train/model.pt",
+                                         "tile": 64, "overlap": 8}},
+                "preview": False, "stills": 1},
+    "metrics": {"threads": 1, "sfm": {"stride": 2}, "dense": {"backend": "cpu"}},
+    "report": {"thumbnails": 1},
+}
+
+ENV = {**os.environ, "PATH": f"{BIN}{os.pathsep}{os.environ.get('PATH', '')}",
+       "GIT_AUTHOR_NAME": "test", "GIT_AUTHOR_EMAIL": "test@example.org",
+       "GIT_COMMITTER_NAME": "test", "GIT_COMMITTER_EMAIL": "test@example.org"}
+
+
+def stages() -> dict[str, dict]:
+    return yaml.safe_load((REPO / "dvc.yaml").read_text())["stages"]
+
+
+def allowed_rules(cmd: str) -> list[str]:
+    return cmd.split("--allowed-rules", 1)[1].split()
+
+
+def test_the_phases_cover_the_pipeline_and_their_code_exists(tmp_path):
+    """Fast: every stage runs its own phase target, and together the stages' rules plan exactly
+    the jobs of `snakemake results/report.html` (a rule missing from dvc.yaml fails here)."""
+    assert list(stages()) == PHASES
+    outs = {next(iter(o)) if isinstance(o, dict) else o for s in stages().values()
+            for key in ("outs", "metrics", "plots") for o in s.get(key, [])}
+    rules = []
+    for name, stage in stages().items():
+        assert stage["cmd"].startswith(f"snakemake phase_{name} --allowed-rules ")
+        assert f"phase_{name}" in allowed_rules(stage["cmd"])
+        rules += allowed_rules(stage["cmd"])
+        for dep in stage["deps"]:
+            assert (REPO / dep).exists() or any(dep == o or dep.startswith(o + "/") or o.startswith(dep + "/")
+                                                 for o in outs), f"{name}: dep {dep} is neither code nor an out"
+    work = copy_workflow(tmp_path / "repo")  # the embedded default
+    whole = planned_jobs(work)
+    r = snakemake(work, "-n", *(f"phase_{p}" for p in PHASES), "--allowed-rules", *rules)
+    lines = (r.stdout + r.stderr).splitlines()
+    by_phase = {}
+    for line in lines[lines.index("Job stats:") + 3:]:
+        parts = line.split()
+        if len(parts) != 2 or parts[0] == "total":
+            break
+        by_phase[parts[0]] = int(parts[1])
+    assert {k: v for k, v in by_phase.items() if not k.startswith("phase_") and k != "dvc_views"} == whole
+
+
+def run(cwd: Path, *args: str, timeout: int = 900) -> str:
+    r = subprocess.run(list(args), cwd=cwd, env=ENV, capture_output=True, text=True, timeout=timeout)
+    out = r.stdout + r.stderr
+    if r.returncode != 0:
+        raise AssertionError(f"{' '.join(args)} failed ({r.returncode}):\n{out[-8000:]}")
+    return out
+
+
+def dvc(cwd: Path, *args: str) -> str:
+    return run(cwd, str(BIN / "dvc"), *args)
+
+
+def repro(cwd: Path) -> list[str]:
+    """`dvc repro`; the stages it ran, in order."""
+    return re.findall(r"^Running stage '([^']+)'", dvc(cwd, "repro"), re.M)
+
+
+def commit(cwd: Path, message: str) -> None:
+    run(cwd, "git", "add", "-A")
+    run(cwd, "git", "commit", "-q", "-m", message)
+
+
+def edit_config(cwd: Path, edit) -> None:
+    cfg = yaml.safe_load((cwd / "config" / "config.yaml").read_text())
+    edit(cfg)
+    write_config(cwd, cfg)
+
+
+@pytest.fixture(scope="module")
+def project(tmp_path_factory) -> Path:
+    root = tmp_path_factory.mktemp("dvc")
+    work = copy_workflow(root / "repo", CONFIG)
+    for name in DVC_FILES:
+        src, dest = REPO / name, work / name
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        if src.is_dir():
+            shutil.copytree(src, dest, ignore=shutil.ignore_patterns("__pycache__"))
+        else:
+            shutil.copy2(src, dest)
+    run(work, "git", "init", "-q")
+    commit(work, "workflow")
+    return work
+
+
+@pytest.mark.slow
+def test_repro_runs_every_phase_then_nothing(project):
+    assert repro(project) == PHASES
+    for out in ["resources/demo/evalrec/video.mkv", "results/clips/eval/ev.mkv", "results/masks/ha/masks.npy",
+                "results/dataset/manifest.parquet", "results/train/model.pt",
+                "results/enhanced/bvimamba/ev.mkv", "results/metrics/summary.json", "results/report.html"]:
+        assert (project / out).exists(), out
+    commit(project, "dvc repro")
+    assert repro(project) == []
+    assert "up to date" in dvc(project, "status")
+
+
+@pytest.mark.slow
+def test_metrics_and_plots_are_declared(project):
+    metrics = json.loads(dvc(project, "metrics", "show", "--json"))[""]["data"]
+    figures = metrics["results/dvc/metrics.json"]["data"]
+    assert set(figures) == {"ev/none", "ev/median_spatial", "ev/bvimamba"}
+    assert figures["ev/none"]["keypoints_per_frame"] > 0 and 15 < figures["ev/none"]["psnr"] < 60  # vs the clean twin
+    assert metrics["results/train/summary.json"]["data"]["steps"] == 2
+    plots = json.loads(dvc(project, "plots", "show", "--json"))["data"]
+    assert {"results/train/log.csv", "results/dvc/plots/keypoints/ev.csv",
+            "results/dvc/plots/matches/ev.csv"} <= set(plots)
+    keypoints = plots["results/dvc/plots/keypoints/ev.csv"][0]["content"]
+    assert {row["method"] for row in keypoints["data"]["values"]} == {"none", "median_spatial", "bvimamba"}
+    assert len(keypoints["data"]["values"]) == 3 * 16  # 16 frames per method
+    assert len(plots["results/train/log.csv"][0]["content"]["data"]["values"]) == 2  # two steps
+
+
+@pytest.mark.slow
+def test_a_training_setting_reruns_training_and_what_follows(project):
+    edit_config(project, lambda c: c["train"].update(batch_size=2))
+    assert repro(project) == ["train", "enhance", "metrics", "report"]
+    commit(project, "train with batch 2")
+    assert repro(project) == []
+
+
+@pytest.mark.slow
+def test_push_then_pull_in_a_fresh_clone_runs_nothing_upstream(project, tmp_path):
+    dvc(project, "remote", "add", "-d", "folder", str(tmp_path / "remote"))
+    commit(project, "a folder remote")
+    dvc(project, "push")
+    clone = tmp_path / "clone"
+    run(tmp_path, "git", "clone", "-q", str(project), str(clone))
+    dvc(clone, "pull")
+    assert (clone / "results/train/model.pt").read_bytes() == (project / "results/train/model.pt").read_bytes()
+    assert not (clone / ".snakemake").exists()
+    assert repro(clone) == []
+    edit_config(clone, lambda c: c["enhance"]["methods"]["median_spatial"].update(k=5))
+    assert repro(clone) == ["enhance", "metrics", "report"]
+    assert not (clone / "results/logs/train").exists()  # Snakemake never ran an earlier rule here

@@ -1,0 +1,19 @@
+"""Rule `metrics`: every metric of one sequence × method (see workflow/rules/metrics.smk)."""
+import json
+
+from marinesnow import logs
+from marinesnow.metrics.evaluate import MetricsOptions, evaluate
+
+with logs.rule(snakemake) as log:
+    inp, out, wc = snakemake.input, snakemake.output, snakemake.wildcards
+    opts = MetricsOptions.from_config({**dict(snakemake.params.options), "threads": snakemake.threads},
+                                      seed=int(snakemake.params.seed))
+    clip = json.loads(open(inp.sidecar).read())
+    gt = {key: inp[key] for key in snakemake.params.ground_truth}
+    res = evaluate(inp.video, out.metrics.rsplit("/", 1)[0], opts, gt_files=gt,
+                   first_frame=int(clip["first_frame_index"]),
+                   labels={"sequence": wc.sequence, "method": wc.method})
+    m = res["metrics"]
+    log.info("%s / %s: %.0f keypoints/frame, %.0f inlier matches/pair, %d/%d SfM images, %d dense points",
+             wc.method, wc.sequence, m["keypoints_per_frame"], m["matches_inlier_per_pair"] or 0,
+             m["sfm_registered"], m["sfm_images"], m["dense_points"])
