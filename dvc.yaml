@@ -174,6 +174,7 @@ stages:
       - workflow/rules/phases.smk
       - workflow/scripts/metrics.py
       - workflow/scripts/metrics_summary.py
+      - workflow/scripts/dvc_views.py
       - src/marinesnow/metrics
       - src/marinesnow/clips
       - src/marinesnow/__init__.py

@@ -1,5 +1,7 @@
 # Config validation, input functions and the registry of report inputs, shared by all stages.
+import os
 import sys
+from pathlib import Path
 
 from snakemake.utils import validate
 
@@ -42,3 +44,139 @@ def clip_of(wildcards):
 def clip_outputs(kind=None):
     """The lossless clip files of every configured clip (of one kind)."""
     return [f"{c.stem}.mkv" for c in CLIPS.values() if kind is None or c.kind == kind]
+
+
+# ---------------------------------------------------------------- simulate (simulate.smk)
+
+
+def sim_spec(wildcards):
+    try:
+        return SIM_RECORDINGS[wildcards.sim]
+    except KeyError:
+        raise ValueError(
+            f"no simulate.recordings.{wildcards.sim} in the config (known: {', '.join(SIM_RECORDINGS) or 'none'})"
+        )
+
+
+# ---------------------------------------------------------------- clips (clips.smk)
+
+
+def _clip_outputs():
+    out = {
+        "clip": "results/clips/{kind}/{clip}.mkv",
+        "sidecar": "results/clips/{kind}/{clip}.json",
+    }
+    if config["clips"]["preview"]:
+        out["preview"] = "results/clips/{kind}/{clip}.preview.mp4"
+    return out
+
+
+# ---------------------------------------------------------------- masks (masks.smk)
+
+
+def snow_clip_ids():
+    return [c.id for c in CLIPS.values() if c.kind == "snow"]
+
+
+def mask_outputs(name):
+    """One output of the masks job of every snow clip (name: masks | info | median)."""
+    return expand(f"results/masks/{{clip}}/{name}{'.json' if name == 'info' else '.npy'}", clip=snow_clip_ids())
+
+
+# ---------------------------------------------------------------- dataset (dataset.smk)
+
+
+def clean_clip_ids():
+    return [c.id for c in CLIPS.values() if c.kind == "clean"]
+
+
+def store_path(clip):
+    return f"results/store/clean/{clip}.npy"
+
+
+def _dataset_plan():
+    """What the manifest job composes, in words (shown by `snakemake -n`)."""
+    splits = config["dataset"]["splits"]
+    lengths = sorted({s["length"] for s in splits.values()})
+    counts = " + ".join(f"{s['sequences']} {name}" for name, s in splits.items())
+    return (
+        f"{counts} sequences of {' / '.join(map(str, lengths))} frames from "
+        f"{len(clean_clip_ids())} clean clips and the snow masks of {len(snow_clip_ids())} snow clips"
+    )
+
+
+# ---------------------------------------------------------------- enhance (enhance.smk)
+
+
+def method_kind(method):
+    return METHODS[method]["kind"]
+
+
+def enhance_inputs(wildcards):
+    inputs = {"video": f"results/clips/eval/{wildcards.sequence}.mkv"}
+    if method_kind(wildcards.method) == "model":
+        inputs["checkpoint"] = METHODS[wildcards.method]["checkpoint"]
+    return inputs
+
+
+def enhanced_videos():
+    return expand("results/enhanced/{method}/{sequence}.mkv", method=METHODS, sequence=config["eval_sequences"])
+
+
+def _enhance_outputs():
+    out = {"video": "results/enhanced/{method}/{sequence}.mkv", "stats": "results/enhanced/{method}/{sequence}.json"}
+    if ENHANCE["preview"]:
+        out["preview"] = "results/enhanced/{method}/{sequence}.preview.mp4"
+    if ENHANCE["stills"]:
+        out["stills"] = directory("results/enhanced/{method}/{sequence}.stills")
+    return out
+
+
+# ---------------------------------------------------------------- metrics (metrics.smk)
+
+
+def metrics_video(method, sequence):
+    """Method 'none' is the evaluation clip itself; any other its enhanced video."""
+    if method == "none":
+        return f"results/clips/eval/{sequence}.mkv"
+    return f"results/enhanced/{method}/{sequence}.mkv"
+
+
+def _ground_truth_files(sequence):
+    """The ground truth beside the sequence's recording: files that exist, or that the
+    simulator will write (recordings under simulate.out_dir); SUBVO's gt1.csv for a frame folder."""
+    rec = Path(CLIPS[("eval", sequence)].path)
+    folder = rec.parent
+    sim = config.get("simulate") or {}
+    sim_dir = Path(sim.get("out_dir", "resources/demo"))
+    simulated = rec.name == "video.mkv" and folder.parent == sim_dir and folder.name in (sim.get("recordings") or {})
+    out = {}
+    for key, name in GT_FILES.items():
+        if simulated or (folder / name).exists():
+            out[key] = str(folder / name)
+    if "poses" not in out and (folder / "gt1.csv").exists():
+        out["poses"] = str(folder / "gt1.csv")
+    return out
+
+
+def metrics_inputs(wildcards):
+    return {
+        "video": metrics_video(wildcards.method, wildcards.sequence),
+        "sidecar": f"results/clips/eval/{wildcards.sequence}.json",
+        **_ground_truth_files(wildcards.sequence),
+    }
+
+
+def metrics_outputs(name="metrics.json"):
+    return expand(
+        "results/metrics/{method}/{sequence}/{name}", method=METRICS_METHODS, sequence=METRICS_SEQUENCES, name=name
+    )
+
+
+# ---------------------------------------------------------------- phases (phases.smk)
+
+
+def _simulated_recordings():
+    """The simulate.recordings that a configured recording reads (what `make report` renders)."""
+    used = {Path(r["path"]).parent for r in config["recordings"].values()}
+    return [name for name in SIM_RECORDINGS if Path(SIM_DIR) / name in used]

@@ -3,14 +3,6 @@
 # pairs as PNG files. Needs masks.smk (included before this file).
 
 
-def clean_clip_ids():
-    return [c.id for c in CLIPS.values() if c.kind == "clean"]
-
-
-def store_path(clip):
-    return f"results/store/clean/{clip}.npy"
-
-
 #: Everything a consumer of the dataset (training, materialize, the report) reads.
 DATASET_FILES = {
     "summary": "results/dataset/summary.json",
@@ -30,9 +22,11 @@ rule frame_store:
     log:
         "results/logs/store/{clip}.log",
     benchmark:
-        "results/benchmarks/frame_store/{clip}.tsv",
+        "results/benchmarks/frame_store/{clip}.tsv"
     wildcard_constraints:
         clip=r"[A-Za-z0-9][A-Za-z0-9_.-]*",
+    conda:
+        "../envs/marinesnow.yaml"
     resources:
         mem_mb=1000,
         runtime=30,
@@ -40,18 +34,7 @@ rule frame_store:
         "../scripts/store.py"
 
 
-def _dataset_plan():
-    """What the manifest job composes, in words (shown by `snakemake -n`)."""
-    splits = config["dataset"]["splits"]
-    lengths = sorted({s["length"] for s in splits.values()})
-    counts = " + ".join(f"{s['sequences']} {name}" for name, s in splits.items())
-    return (f"{counts} sequences of {' / '.join(map(str, lengths))} frames from "
-            f"{len(clean_clip_ids())} clean clips and the snow masks of {len(snow_clip_ids())} snow clips")
-
-
 rule manifest:
-    message:
-        f"composition plan (manifest): {_dataset_plan()}"
     input:
         clean=expand("results/clips/clean/{clip}.json", clip=clean_clip_ids()),
         masks=mask_outputs("info"),
@@ -59,20 +42,26 @@ rule manifest:
         manifest=DATASET_FILES["manifest"],
         sequences=DATASET_FILES["sequences"],
         summary=DATASET_FILES["summary"],
+    log:
+        "results/logs/dataset/manifest.log",
+    benchmark:
+        "results/benchmarks/manifest.tsv"
+    conda:
+        "../envs/marinesnow.yaml"
+    resources:
+        mem_mb=1000,
+        runtime=10,
     params:
         dataset=config["dataset"],
         seed=config["seed"],
         clean_ids=clean_clip_ids(),
         snow_ids=snow_clip_ids(),
-        stores={"clean": {c: store_path(c) for c in clean_clip_ids()},
-                "masks": {c: f"results/masks/{c}/masks.npy" for c in snow_clip_ids()}},
-    log:
-        "results/logs/dataset/manifest.log",
-    benchmark:
-        "results/benchmarks/manifest.tsv",
-    resources:
-        mem_mb=1000,
-        runtime=10,
+        stores={
+            "clean": {c: store_path(c) for c in clean_clip_ids()},
+            "masks": {c: f"results/masks/{c}/masks.npy" for c in snow_clip_ids()},
+        },
+    message:
+        f"composition plan (manifest): {_dataset_plan()}"
     script:
         "../scripts/manifest.py"
 
@@ -89,18 +78,20 @@ rule materialize:
         **DATASET_FILES,
     output:
         directory("results/dataset/pairs/{split}"),
-    params:
-        frames=config["dataset"]["frames"],
-        crop=lambda wc: config["dataset"]["test_crop"] if wc.split == "test" else None,
     log:
         "results/logs/dataset/materialize_{split}.log",
     benchmark:
-        "results/benchmarks/materialize/{split}.tsv",
+        "results/benchmarks/materialize/{split}.tsv"
     wildcard_constraints:
         split="train|test",
+    conda:
+        "../envs/marinesnow.yaml"
     resources:
         mem_mb=2000,
         runtime=60,
+    params:
+        frames=config["dataset"]["frames"],
+        crop=lambda wc: config["dataset"]["test_crop"] if wc.split == "test" else None,
     script:
         "../scripts/materialize.py"
 
@@ -111,5 +102,7 @@ HAS_DATASET = bool(clean_clip_ids() and snow_clip_ids())
 if HAS_DATASET:
     REPORT_SECTIONS["dataset"] = (
         [DATASET_FILES["summary"], DATASET_FILES["manifest"], DATASET_FILES["sequences"]]
-        + DATASET_FILES["stores"] + DATASET_FILES["masks"] + mask_outputs("info")
+        + DATASET_FILES["stores"]
+        + DATASET_FILES["masks"]
+        + mask_outputs("info")
     )

@@ -11,44 +11,6 @@ METRICS_SEQUENCES = list(config["eval_sequences"])
 GT_FILES = {"clean": "clean.mkv", "poses": "poses.txt", "intrinsics": "intrinsics.json", "depth": "depth.npz"}
 
 
-def metrics_video(method, sequence):
-    """Method 'none' is the evaluation clip itself; any other its enhanced video."""
-    if method == "none":
-        return f"results/clips/eval/{sequence}.mkv"
-    return f"results/enhanced/{method}/{sequence}.mkv"
-
-
-def _ground_truth_files(sequence):
-    """The ground truth beside the sequence's recording: files that exist, or that the
-    simulator will write (recordings under simulate.out_dir); SUBVO's gt1.csv for a frame folder."""
-    rec = Path(CLIPS[("eval", sequence)].path)
-    folder = rec.parent
-    sim = config.get("simulate") or {}
-    sim_dir = Path(sim.get("out_dir", "resources/demo"))
-    simulated = (rec.name == "video.mkv" and folder.parent == sim_dir
-                 and folder.name in (sim.get("recordings") or {}))
-    out = {}
-    for key, name in GT_FILES.items():
-        if simulated or (folder / name).exists():
-            out[key] = str(folder / name)
-    if "poses" not in out and (folder / "gt1.csv").exists():
-        out["poses"] = str(folder / "gt1.csv")
-    return out
-
-
-def metrics_inputs(wildcards):
-    return {
-        "video": metrics_video(wildcards.method, wildcards.sequence),
-        "sidecar": f"results/clips/eval/{wildcards.sequence}.json",
-        **_ground_truth_files(wildcards.sequence),
-    }
-
-
-def metrics_outputs(name="metrics.json"):
-    return expand("results/metrics/{method}/{sequence}/{name}", method=METRICS_METHODS,
-                  sequence=METRICS_SEQUENCES, name=name)
-
-
 rule metrics:
     input:
         unpack(metrics_inputs),
@@ -57,21 +19,23 @@ rule metrics:
         frames="results/metrics/{method}/{sequence}/frames.csv",
         trajectory="results/metrics/{method}/{sequence}/trajectory.txt",
         cloud="results/metrics/{method}/{sequence}/dense.ply",
+    log:
+        "results/logs/metrics/{method}/{sequence}.log",
+    benchmark:
+        "results/benchmarks/metrics/{method}/{sequence}.tsv"
+    wildcard_constraints:
+        method="|".join(METRICS_METHODS),
+        sequence="|".join(METRICS_SEQUENCES) or "NONE",
+    conda:
+        "../envs/marinesnow.yaml"
+    threads: METRICS["threads"]
+    resources:
+        mem_mb=6000,
+        runtime=30,
     params:
         options=METRICS,
         seed=config["seed"],
         ground_truth=lambda wc: sorted(_ground_truth_files(wc.sequence)),
-    log:
-        "results/logs/metrics/{method}/{sequence}.log",
-    benchmark:
-        "results/benchmarks/metrics/{method}/{sequence}.tsv",
-    threads: METRICS["threads"]
-    wildcard_constraints:
-        method="|".join(METRICS_METHODS),
-        sequence="|".join(METRICS_SEQUENCES) or "NONE",
-    resources:
-        mem_mb=6000,
-        runtime=30,
     script:
         "../scripts/metrics.py"
 
@@ -85,7 +49,9 @@ rule metrics_summary:
     log:
         "results/logs/metrics/summary.log",
     benchmark:
-        "results/benchmarks/metrics_summary.tsv",
+        "results/benchmarks/metrics_summary.tsv"
+    conda:
+        "../envs/marinesnow.yaml"
     resources:
         mem_mb=1000,
         runtime=5,
@@ -94,5 +60,8 @@ rule metrics_summary:
 
 
 REPORT_SECTIONS["summary"] = ["results/metrics/summary.json"]
-REPORT_SECTIONS["metrics"] = (["results/metrics/summary.json", "results/metrics/summary.csv"]
-                              + metrics_outputs("frames.csv") + metrics_outputs("dense.ply"))
+REPORT_SECTIONS["metrics"] = (
+    ["results/metrics/summary.json", "results/metrics/summary.csv"]
+    + metrics_outputs("frames.csv")
+    + metrics_outputs("dense.ply")
+)

@@ -7,14 +7,16 @@ rule report:
         **REPORT_SECTIONS,
     output:
         "results/report.html",
+    log:
+        "results/logs/report.log",
+    conda:
+        "../envs/marinesnow.yaml"
+    resources:
+        mem_mb=2000,
+        runtime=10,
     params:
         sections=list(REPORT_SECTIONS),
         report=config["report"],
         config=config,
-    log:
-        "results/logs/report.log",
-    resources:
-        mem_mb=2000,
-        runtime=10,
     script:
         "../scripts/report.py"

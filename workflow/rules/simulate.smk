@@ -10,31 +10,25 @@ SIM_RECORDINGS = SIM.get("recordings") or {}
 SIM_FILES = ["video.mkv", "clean.mkv", "poses.txt", "intrinsics.json", "depth.npz", "snow.npz", "meta.json"]
 
 
-def sim_spec(wildcards):
-    try:
-        return SIM_RECORDINGS[wildcards.sim]
-    except KeyError:
-        raise ValueError(f"no simulate.recordings.{wildcards.sim} in the config "
-                         f"(known: {', '.join(SIM_RECORDINGS) or 'none'})")
-
-
 rule simulate:
     output:
         **{f.split(".")[0]: f"{SIM_DIR}/{{sim}}/{f}" for f in SIM_FILES},
-    params:
-        spec=sim_spec,  # every key: a change reruns the recording
-        name=lambda wc: wc.sim,
     log:
         "results/logs/simulate/{sim}.log",
     benchmark:
-        "results/benchmarks/simulate/{sim}.tsv",
+        "results/benchmarks/simulate/{sim}.tsv"
     wildcard_constraints:
         sim="|".join(map(re.escape, SIM_RECORDINGS)) or "NO_RECORDINGS",
-    threads: 1
     # the longest recording first: it is the critical path of the demo's first minute
     priority: lambda wc: int(10 * float(SIM_RECORDINGS.get(wc.sim, {}).get("duration_s", 10)))
+    conda:
+        "../envs/marinesnow.yaml"
+    threads: 1
     resources:
         mem_mb=3000,
         runtime=30,
+    params:
+        spec=sim_spec,  # every key: a change reruns the recording
+        name=lambda wc: wc.sim,
     script:
         "../scripts/simulate.py"

@@ -17,19 +17,21 @@ rule train:
         model="results/train/model.pt",
         log_csv="results/train/log.csv",
         summary="results/train/summary.json",
-    params:
-        # what TrainConfig.from_config reads (marinesnow train --config reads the same)
-        doc={"train": TRAIN, "dataset": config["dataset"], "seed": config["seed"]},
-        out_dir="results/train",
     log:
         "results/logs/train/train.log",
     benchmark:
-        "results/benchmarks/train.tsv",
+        "results/benchmarks/train.tsv"
+    conda:
+        "../envs/marinesnow.yaml"
     threads: TRAIN["threads"]
     resources:
         mem_mb=TRAIN["mem_mb"],
         runtime=TRAIN["runtime"],
         gpu=TRAIN_GPU,
+    params:
+        # what TrainConfig.from_config reads (marinesnow train --config reads the same)
+        doc={"train": TRAIN, "dataset": config["dataset"], "seed": config["seed"]},
+        out_dir=lambda wc, output: os.path.dirname(output.model),
     script:
         "../scripts/train.py"
 
