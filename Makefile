@@ -3,13 +3,24 @@ VENV    := .venv
 STAMP   := $(VENV)/.installed
 JOBS    ?= 2
 
-.PHONY: report test setup lock clean
+.PHONY: report test test-all lint setup lock clean
 
 report: $(STAMP)
 	$(VENV)/bin/snakemake -j$(JOBS) results/report.html
 
+# The fast tier: every unit and small-workflow test (minutes; run it before every commit).
 test: $(STAMP)
+	$(VENV)/bin/python -m pytest -m "not slow"
+
+# Everything: the fast tier plus the whole-workflow, DVC and demo runs (what CI runs).
+test-all: $(STAMP)
 	$(VENV)/bin/python -m pytest
+
+# Style and workflow checks (CI runs them too).
+lint: $(STAMP)
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/snakefmt --check Snakefile workflow/
+	$(VENV)/bin/snakemake --lint
 
 setup: $(STAMP)
 

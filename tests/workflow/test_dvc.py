@@ -172,6 +172,22 @@ def test_metrics_and_plots_are_declared(project):
 
 
 @pytest.mark.slow
+def test_editing_video_io_makes_simulate_and_everything_after_stale(project):
+    """The stages depend on the subpackages they import (dvc.yaml deps by folder): an edit of
+    clips/video.py, which the renderer writes its recordings with, stales every stage."""
+    video = project / "src/marinesnow/clips/video.py"
+    original = video.read_text()
+    video.write_text(original + "\n# an edit\n")
+    try:
+        stale = json.loads(dvc(project, "status", "--json"))
+        assert set(stale) == set(PHASES), stale
+        assert any("src/marinesnow/clips" in json.dumps(c) for c in stale["simulate"])
+    finally:
+        video.write_text(original)
+    assert "up to date" in dvc(project, "status")
+
+
+@pytest.mark.slow
 def test_a_training_setting_reruns_training_and_what_follows(project):
     edit_config(project, lambda c: c["train"].update(batch_size=2))
     assert repro(project) == ["train", "enhance", "metrics", "report"]

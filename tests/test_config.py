@@ -1,0 +1,107 @@
+"""The schema is the one source of defaults: every dataclass that carries a config section
+defaults to the schema's values, and the CLI and the workflow build the same training recipe
+and enhancement method from the same config file."""
+
+from __future__ import annotations
+
+import copy
+from pathlib import Path
+
+import pytest
+from snakemake.utils import validate
+
+from marinesnow import config as msconfig
+from marinesnow.enhance.cli import parse_settings
+from marinesnow.enhance.registry import kinds, method_settings
+from marinesnow.errors import UserError
+from marinesnow.masks.patches import AutoSettings
+from marinesnow.masks.snow import MaskSettings
+from marinesnow.metrics.evaluate import MetricsOptions
+from marinesnow.train.config import TrainConfig
+
+REPO = Path(__file__).resolve().parents[1]
+CONFIGS = [REPO / "config" / "config.yaml", REPO / "config" / "paper.yaml"]
+
+
+def test_dataclass_defaults_are_the_schemas():
+    assert TrainConfig() == TrainConfig.from_config({})
+    assert MaskSettings() == MaskSettings.from_config({})
+    assert AutoSettings() == AutoSettings.from_config(msconfig.section("masks")["auto"])
+    assert MetricsOptions() == MetricsOptions.from_config({})
+    # and the values are the schema's own, not a copy that could drift
+    train = msconfig.section("train")
+    assert (TrainConfig().epochs, TrainConfig().steps, TrainConfig().lr) == (train["epochs"], train["steps"], train["lr"])
+    assert TrainConfig().patch == msconfig.section("dataset")["augment"]["crop"]
+
+
+def workflow_config(path: Path) -> dict:
+    """The config as the workflow sees it: checked, then filled by snakemake's own validate."""
+    cfg = msconfig.load_yaml(path)
+    msconfig.check_config(cfg, source=str(path))
+    validate(cfg, str(msconfig.SCHEMA_PATH))
+    return cfg
+
+
+@pytest.mark.parametrize("path", CONFIGS, ids=lambda p: p.name)
+def test_cli_and_workflow_build_the_same_training_recipe(path):
+    cfg = workflow_config(path)
+    # what the train rule passes (workflow/rules/train.smk) vs what `marinesnow train --config` reads
+    rule_doc = {"train": cfg["train"], "dataset": cfg["dataset"], "seed": cfg["seed"]}
+    from_rule = TrainConfig.from_config(copy.deepcopy(rule_doc), where="train")
+    from_cli = TrainConfig.from_config(msconfig.load_yaml(path), where=str(path))
+    assert from_rule == from_cli
+
+
+def test_cli_train_flags_override_single_keys(tmp_path):
+    from marinesnow import cli
+
+    args = cli.build_parser().parse_args(["train", "--dataset", "s.json", "--out", "o", "--config",
+                                          str(CONFIGS[0]), "--steps", "7", "--lr", "0.5"])
+    assert args.steps == 7
+    base = TrainConfig.from_config(msconfig.load_yaml(CONFIGS[0]))
+    got = TrainConfig.from_config(msconfig.load_yaml(CONFIGS[0]), steps=7, lr=0.5)
+    assert (got.steps, got.lr) == (7, 0.5)
+    assert {k: v for k, v in got.to_dict().items() if k not in ("steps", "lr")} == \
+           {k: v for k, v in base.to_dict().items() if k not in ("steps", "lr")}
+
+
+@pytest.mark.parametrize("path", CONFIGS, ids=lambda p: p.name)
+def test_cli_and_workflow_build_the_same_methods(path):
+    cfg = workflow_config(path)
+    for name, spec in cfg["enhance"]["methods"].items():
+        from_workflow = method_settings(name, spec)
+        kind = from_workflow["kind"]
+        flags = [f"{k}={'true' if v is True else 'false' if v is False else v}" for k, v in spec.items()
+                 if k not in ("kind", "command")]
+        cli_spec = {"kind": kind, **parse_settings(flags)}
+        if "command" in spec:
+            cli_spec["command"] = spec["command"]
+        assert method_settings(name, cli_spec, where="--set") == from_workflow, name
+
+
+def test_every_kind_has_a_schema_and_defaults():
+    assert kinds() == ["none", "median_spatial", "median_adaptive", "median_temporal", "model", "external"]
+    model = method_settings("m", {"kind": "model", "checkpoint": "x.pt"})
+    assert (model["tile"], model["overlap"], model["batch"], model["cache"]) == (448, 192, 1, True)
+    assert method_settings("median_temporal", {}) == {"kind": "median_temporal", "k": 3, "frames": 3}
+
+
+@pytest.mark.parametrize("spec,words", [
+    ({"kind": "median_spatial", "k": 4}, r"enhance\.methods\.x\.k: 4 is not valid: expected an odd integer"),
+    ({"kind": "median_spatial", "k": 1}, r"enhance\.methods\.x\.k: 1 is less than the minimum of 3"),
+    ({"kind": "median_spatial", "kk": 5}, r"enhance\.methods\.x: unknown key\(s\) 'kk'"),
+    ({"kind": "median_temporal", "frames": 0}, r"enhance\.methods\.x\.frames: 0 is less than the minimum"),
+    ({"kind": "model", "checkpoint": "m.pt", "tile": 64, "overlap": 64}, r"enhance\.methods\.x\.overlap: 64 must be smaller"),
+    ({"kind": "externall"}, r"enhance\.methods\.x\.kind: unknown method kind 'externall'"),
+    ({"kind": "external"}, r"enhance\.methods\.x: 'command' is required"),
+])
+def test_bad_method_settings_name_the_key(spec, words):
+    with pytest.raises(UserError, match=words):
+        method_settings("x", spec)
+
+
+def test_a_bad_section_value_names_the_key():
+    with pytest.raises(UserError, match=r"cfg\.yaml: key 'train\.lr': 0 is less than or equal to the minimum"):
+        TrainConfig.from_config({"train": {"lr": 0}}, where="cfg.yaml")
+    with pytest.raises(UserError, match=r"key 'masks': unknown key\(s\) 'modee'"):
+        MaskSettings.from_config({"modee": "signed"})
