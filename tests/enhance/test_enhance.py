@@ -262,3 +262,24 @@ def test_feathering_spreads_the_hand_over_where_tiles_see_less_context():
     feathered, hard = _seams(fn, _textured(3, 90, 150), tile=64, overlap=32)
     assert hard > 1.5               # a hard cut: a step larger than the image's own (measured 2.5)
     assert feathered < 0.5 * hard   # feathering spreads it over the ramp (measured 0.89)
+
+
+def test_the_feature_cache_tells_frames_with_equal_pixel_sums_apart():
+    # Two frames whose pixels are a permutation of each other have the same sum (the old
+    # fingerprint): the cache must still see that the frame under an index changed.
+    from marinesnow.enhance.model import StreamingTiledModel, frame_fingerprint
+
+    model = _tiny(depths=[1, 1], heads=[2, 2])
+    win = torch.rand(5, 3, 24, 24) * 2 - 1
+    swapped = win.clone()
+    swapped[2, :, 0, 0], swapped[2, :, 5, 7] = win[2, :, 5, 7], win[2, :, 0, 0]
+    assert float(swapped.double().sum()) == float(win.double().sum())
+    assert frame_fingerprint(swapped[2]) != frame_fingerprint(win[2])
+    stream = StreamingTiledModel(model, tile=24, overlap=0, batch=1)
+    idx = [0, 1, 2, 3, 4]
+    with torch.inference_mode():
+        stream(win, idx)
+        before = stream.computed
+        got = stream(swapped, idx)
+        assert stream.computed == before + 1  # only the changed frame is computed again
+        assert (got - tiled_apply(model, swapped, 24, 0, 1)).abs().max().item() < 1e-5

@@ -156,3 +156,12 @@ def test_page_check_passes_a_clean_page_and_saves_a_screenshot(tmp_path, chromiu
     assert result.problems == [] and result.images == 1
     image = cv2.imread(str(shot))
     assert image is not None and image.shape[1] == 800
+
+
+def test_the_training_section_reads_its_log_without_torch():
+    import subprocess
+    import sys
+
+    code = ("import sys, marinesnow.report.train, marinesnow.train.log; "
+            "sys.exit('torch' in sys.modules)")
+    assert subprocess.run([sys.executable, "-c", code], timeout=120).returncode == 0
