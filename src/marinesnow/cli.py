@@ -19,8 +19,16 @@ STAGE_CLIS = ("marinesnow.sim.cli", "marinesnow.clips.cli", "marinesnow.masks.cl
               "marinesnow.train.cli", "marinesnow.enhance.cli", "marinesnow.metrics.cli")
 
 
+class _OneLineParser(argparse.ArgumentParser):
+    """argparse, but a usage error is one line (``marinesnow extract: error: ...``), exit 2;
+    ``--help`` still shows the usage. Subcommand parsers inherit the class."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="marinesnow", description="Marine snow removal pipeline: one subcommand per stage.")
+    p = _OneLineParser(prog="marinesnow", description="Marine snow removal pipeline: one subcommand per stage.")
     p.add_argument("--version", action="version", version=f"marinesnow {__version__}")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name in STAGE_CLIS:

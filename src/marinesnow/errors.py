@@ -16,6 +16,8 @@ class UserError(Exception):
 
     def __init__(self, where: object, problem: str):
         self.where = str(where)
+        # one line, whatever the message we were handed (a library's advice runs to several)
+        problem = " ".join(line.strip() for line in str(problem).splitlines() if line.strip())
         self.problem = problem
         super().__init__(f"{self.where}: {problem}")
 
@@ -27,4 +29,9 @@ def exit_on_user_error(prog: str = "marinesnow") -> Iterator[None]:
         yield
     except UserError as err:
         print(f"{prog}: error: {err}", file=sys.stderr, flush=True)
+        raise SystemExit(2) from None
+    except OSError as err:
+        # what the system refuses (a read-only folder, a full disk, a missing path): the file and why
+        where = err.filename if err.filename is not None else "output"
+        print(f"{prog}: error: {where}: {err.strerror or err}", file=sys.stderr, flush=True)
         raise SystemExit(2) from None

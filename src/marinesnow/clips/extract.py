@@ -9,7 +9,7 @@ from fractions import Fraction
 from pathlib import Path
 
 from ..errors import UserError
-from ..outputs import write_json
+from ..outputs import check_paths, write_json
 from .timecode import format_time
 from .video import VideoWriter, frame_files, probe, read_frames
 
@@ -45,6 +45,7 @@ def extract_clip(source: str | os.PathLike, start: Fraction, end: Fraction, out:
     source, out = Path(source), Path(out)
     sidecar = Path(sidecar) if sidecar is not None else out.with_suffix(".json")
     start, end = Fraction(start), Fraction(end)
+    check_paths([source], [out, sidecar, preview])
     if start >= end:
         raise UserError(source, f"clip start {format_time(start)} is not before its end {format_time(end)}")
     info = probe(source, fps)

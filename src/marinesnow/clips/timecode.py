@@ -28,6 +28,8 @@ def parse_time(value: str | int | float) -> Fraction:
         t = Fraction(repr(value))
     elif isinstance(value, str):
         s = value.strip()
+        if s.startswith("-") and _HMS.match(s[1:]):
+            raise ValueError(f"{value!r} is negative: times count from the recording's start")
         m = _HMS.match(s)
         if not m:
             raise ValueError(f"{value!r} is not a time (use HH:MM:SS.mmm or seconds)")

@@ -30,7 +30,7 @@ import av
 import numpy as np
 
 from ..errors import UserError
-from ..outputs import temporary_path
+from ..outputs import commit, discard, temporary_path
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp")
 _CONTAINER_FORMATS = {".mkv": "matroska", ".mp4": "mp4", ".mov": "mov", ".avi": "avi"}
@@ -79,7 +79,10 @@ class Frame:
 def _as_fraction_fps(fps: float | Fraction | str | None, where: object) -> Fraction:
     if fps is None:
         raise UserError(where, "a folder of frames needs an fps (set 'fps' for this recording)")
-    f = Fraction(str(fps)) if not isinstance(fps, Fraction) else fps
+    try:
+        f = Fraction(str(fps)) if not isinstance(fps, Fraction) else fps
+    except (ValueError, OverflowError, ZeroDivisionError):
+        raise UserError(where, f"fps must be a positive number, got {fps}") from None
     if f <= 0:
         raise UserError(where, f"fps must be positive, got {fps}")
     return f.limit_denominator(1001 * 1000)
@@ -310,7 +313,11 @@ class VideoWriter:
         fmt = _CONTAINER_FORMATS.get(self.path.suffix.lower())
         if fmt is None:
             raise UserError(self.path, f"unknown video suffix (use one of {', '.join(_CONTAINER_FORMATS)})")
-        self._container = av.open(str(self.tmp), mode="w", format=fmt)
+        try:
+            self._container = av.open(str(self.tmp), mode="w", format=fmt)
+        except (av.error.FFmpegError, OSError) as err:
+            discard(self.tmp)
+            raise UserError(self.path, f"cannot be written ({_reason(err)})") from None
         # Reproducible files: without it Matroska writes random segment UIDs, so a rerun
         # with the same inputs would not be byte-identical.
         self._container.flags |= av.container.Flags.bitexact.value
@@ -348,8 +355,12 @@ class VideoWriter:
         frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(image), format="rgb24")
         frame.pts = self.count
         frame.time_base = self._stream.codec_context.time_base
-        for packet in self._stream.encode(frame):
-            self._container.mux(packet)
+        try:
+            for packet in self._stream.encode(frame):
+                self._container.mux(packet)
+        except (av.error.FFmpegError, OSError) as err:  # e.g. a full disk
+            self._abort()
+            raise UserError(self.path, f"cannot be written ({_reason(err)})") from None
         self.count += 1
 
     def close(self) -> None:
@@ -357,16 +368,19 @@ class VideoWriter:
         if self._stream is None:
             self._abort()
             raise ValueError(f"{self.path}: no frames were written")
-        for packet in self._stream.encode():
-            self._container.mux(packet)
-        self._container.close()
-        os.replace(self.tmp, self.path)
+        try:
+            for packet in self._stream.encode():
+                self._container.mux(packet)
+            self._container.close()
+        except (av.error.FFmpegError, OSError) as err:
+            self._abort()
+            raise UserError(self.path, f"cannot be written ({_reason(err)})") from None
+        commit(self.tmp, self.path)
 
     def _abort(self) -> None:
         with contextlib.suppress(Exception):
             self._container.close()
-        if self.tmp.exists():
-            self.tmp.unlink()
+        discard(self.tmp)
 
     def __enter__(self) -> VideoWriter:
         return self

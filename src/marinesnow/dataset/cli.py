@@ -6,7 +6,10 @@ import argparse
 
 
 def _materialize(args: argparse.Namespace) -> None:
+    from ..outputs import check_paths
     from .pairs import materialize
+
+    check_paths([args.summary], [args.out])
 
     n = materialize(args.summary, args.split, args.out, crop=args.crop, limit=args.limit, root=args.root,
                     progress=not args.quiet)

@@ -38,11 +38,13 @@ def method_settings(name: str, spec: dict, where: str | None = None) -> dict:
     err = jsonschema.exceptions.best_match(jsonschema.Draft202012Validator(sub).iter_errors(spec))
     if err is not None:
         key = ".".join(str(p) for p in err.absolute_path)
-        raise UserError(f"{where}.{key}" if key else where, msconfig.reason(err))
+        sep = " " if where.startswith("--") else "."  # --set k, or enhance.methods.m.k
+        raise UserError(f"{where}{sep}{key}" if key else where, msconfig.reason(err))
     for k, v in msconfig.defaults_of(sub).items():
         spec.setdefault(k, v)
     if kind == "model" and spec["overlap"] >= spec["tile"]:
-        raise UserError(f"{where}.overlap", f"{spec['overlap']} must be smaller than the tile ({spec['tile']})")
+        sep = " " if where.startswith("--") else "."
+        raise UserError(f"{where}{sep}overlap", f"{spec['overlap']} must be smaller than the tile ({spec['tile']})")
     return spec
 
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import re
 import shlex
 import subprocess
 import time
@@ -20,7 +21,7 @@ import numpy as np
 
 from ..clips.video import VideoWriter, probe, read_frames
 from ..errors import UserError
-from ..outputs import atomic_output, temporary_path, write_json
+from ..outputs import atomic_output, check_paths, commit, discard, temporary_path, write_json
 from .method import Method, windows
 from .registry import make_method, method_settings
 
@@ -103,6 +104,12 @@ def _write_stills(folder: Path, picked: dict[int, np.ndarray]) -> None:
                 raise UserError(folder, "PNG stills could not be written")
 
 
+def expand_command(command: str, input: str, output: str) -> str:
+    """``command`` with ``{input}`` and ``{output}`` filled in and nothing else touched (so
+    ``${PWD}``, ``awk '{print $1}'`` and other braces reach the shell as written)."""
+    return re.sub(r"\{(input|output)\}", lambda m: input if m.group(1) == "input" else output, command)
+
+
 def run_external(command: str, source: str | Path, out: str | Path, fps=None, name: str = "external") -> dict:
     """Run a user's enhancer: ``command`` with ``{input}`` and ``{output}`` filled in.
 
@@ -116,7 +123,7 @@ def run_external(command: str, source: str | Path, out: str | Path, fps=None, na
     info = probe(source, fps)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = temporary_path(out)
-    cmd = command.format(input=shlex.quote(str(source)), output=shlex.quote(str(tmp)))
+    cmd = expand_command(command, shlex.quote(str(source)), shlex.quote(str(tmp)))
     t0 = time.perf_counter()
     try:
         r = subprocess.run(cmd, shell=True, capture_output=True, text=True)
@@ -129,9 +136,9 @@ def run_external(command: str, source: str | Path, out: str | Path, fps=None, na
         if (got.frame_count, got.width, got.height) != (info.frame_count, info.width, info.height):
             raise UserError(f"method {name}", f"output has {got.frame_count} frames {got.width}x{got.height}, "
                                               f"input {info.frame_count} frames {info.width}x{info.height}")
-        tmp.replace(out)
+        commit(tmp, out)
     finally:
-        tmp.unlink(missing_ok=True)
+        discard(tmp)
     seconds = time.perf_counter() - t0
     return {"frames": info.frame_count, "width": info.width, "height": info.height, "fps": str(info.fps),
             "seconds": seconds, "fps_processed": info.frame_count / seconds}
@@ -161,6 +168,7 @@ def enhance_sequence(name: str, spec: dict, source: str | Path, out: str | Path,
     spec = dict(spec)
     if checkpoint is not None:
         spec["checkpoint"] = checkpoint
+    check_paths([source, spec.get("checkpoint")], [out, stats_path, preview, stills_dir])
     spec = method_settings(name, spec)
     kind = spec["kind"]
     if kind == "external":

@@ -8,6 +8,7 @@ import json
 from pathlib import Path
 
 from ..errors import UserError
+from ..outputs import check_paths
 
 
 def _patches(text: str | None):
@@ -35,6 +36,7 @@ def _masks(args: argparse.Namespace) -> None:
         raise UserError(sidecar, "does not exist (the clip's sidecar, as `marinesnow extract` writes it)")
     section = (load_yaml(args.config).get("masks") if args.config else None) or {}
     out = Path(args.out)
+    check_paths([clip, sidecar, args.config], [out, out / "masks.npy", out / "info.json", out / "median.npy"])
     info = build_masks(clip, json.loads(sidecar.read_text()), _patches(args.patches),
                        MaskSettings.from_config(section, where=args.config or "masks"),
                        out / "masks.npy", out / "info.json", out / "median.npy", args.id or clip.stem)

@@ -29,8 +29,12 @@ def add_parser(subparsers) -> None:
 
 def run(args: argparse.Namespace) -> None:
     from ..config import load_yaml
+    from ..outputs import check_paths
     from .evaluate import MetricsOptions, evaluate
 
+    inputs = [args.video, args.clean, args.poses, args.intrinsics, args.depth, args.config]
+    check_paths(inputs, [args.out] + [Path(args.out) / n for n in ("metrics.json", "frames.csv", "trajectory.txt",
+                                                                  "dense.ply")])
     cfg_path = args.config or ("config/config.yaml" if Path("config/config.yaml").exists() else None)
     cfg = load_yaml(cfg_path) if cfg_path else {}
     opts = MetricsOptions.from_config(cfg.get("metrics"), seed=int(cfg.get("seed", 0)), where=cfg_path or "defaults")

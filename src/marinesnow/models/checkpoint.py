@@ -17,6 +17,7 @@ from pathlib import Path
 import torch
 
 from ..errors import UserError
+from ..outputs import atomic_output
 from .bvimamba import BVIMamba
 from .presets import ModelConfig
 
@@ -27,15 +28,9 @@ _STEP_FILE = re.compile(r"^step_(\d+)\.pt$")
 
 def atomic_save(obj, path: str | os.PathLike) -> Path:
     """``torch.save`` to a temporary file beside ``path``, then rename it over ``path``."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    try:
+    with atomic_output(path) as tmp:
         torch.save(obj, tmp)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-    return path
+    return Path(path)
 
 
 def _unwrap(model: torch.nn.Module) -> BVIMamba:
@@ -60,10 +55,17 @@ def _load(path: str | os.PathLike, formats: tuple[str, ...]) -> dict:
     except FileNotFoundError:
         raise UserError(path, "does not exist") from None
     except Exception as err:  # truncated, not a torch file, unsafe pickle
-        raise UserError(path, f"is not a readable model file ({type(err).__name__}: {err})") from None
+        raise UserError(path, f"is not a readable model file ({type(err).__name__}: {_first_line(err)})") from None
     if not isinstance(obj, dict) or obj.get("format") not in formats:
         raise UserError(path, f"is not a marinesnow model file (format {formats[0]!r} expected)")
     return obj
+
+
+def _first_line(err: BaseException) -> str:
+    """torch.load's messages run to several lines of advice: the first says what is wrong."""
+    if "weights_only" in str(err) or not str(err).strip():  # torch's advice, not the problem
+        return "not a torch file, or truncated"
+    return next(line.strip() for line in str(err).splitlines() if line.strip())
 
 
 def load_model(path: str | os.PathLike, device: str | torch.device = "cpu", scan_backend: str = "auto",

@@ -49,10 +49,12 @@ def _recordings(args) -> tuple[dict, Path]:
 
 
 def run(args: argparse.Namespace) -> None:
+    from ..outputs import check_paths
     from .output import simulate_recording
     from .presets import resolve_spec
     from .preview import contact_sheet
 
+    check_paths([args.config], [args.preview] if args.preview else [args.out])
     recs, out = _recordings(args)
     for name, spec in recs.items():  # check every spec before spending time on any
         resolve_spec(spec, f"{args.config}: simulate.recordings.{name}")

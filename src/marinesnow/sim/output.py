@@ -34,7 +34,7 @@ import numpy as np
 
 from .. import __version__
 from ..clips.video import VideoWriter
-from ..outputs import write_json
+from ..outputs import discard, release, temporary_path, write_json
 from .camera import tum_lines
 from .presets import resolve_spec
 from .render import Recording
@@ -113,7 +113,7 @@ def simulate_recording(spec: dict, out_dir: str | os.PathLike, name: str | None 
              time.perf_counter() - t_start)
 
     out_dir.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out_dir.with_name(f".{out_dir.name}.tmp{os.getpid()}")
+    tmp = temporary_path(out_dir)  # a folder: swept and removed on signals like any temporary file
     if tmp.exists():
         shutil.rmtree(tmp)
     tmp.mkdir()
@@ -178,8 +178,9 @@ def simulate_recording(spec: dict, out_dir: str | os.PathLike, name: str | None 
         }
         write_json(tmp / "meta.json", meta)
         _replace_dir(tmp, out_dir)
+        release(tmp)
     except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
+        discard(tmp)
         raise
     finally:
         if bar is not None:

@@ -16,10 +16,12 @@ def _cli(args: argparse.Namespace) -> None:
     import subprocess
 
     from ..config import load_yaml
+    from ..outputs import check_paths
     from .config import TrainConfig
     from .ddp import torchrun_command
     from .pipeline import train_from_summary
 
+    check_paths([args.dataset, args.config], [args.out, os.path.join(args.out, "model.pt")])
     doc = load_yaml(args.config) if args.config else {}
     overrides = {k: getattr(args, k) for k in _FLAGS if getattr(args, k) is not None}
     if args.epochs is not None:

@@ -7,6 +7,8 @@ import csv
 import os
 from pathlib import Path
 
+from ..outputs import atomic_output
+
 LOG_FIELDS = ["step", "epoch", "loss", "lr", "samples_per_s", "val_psnr", "val_ssim", "input_psnr", "input_ssim"]
 
 
@@ -21,12 +23,10 @@ class CsvLog:
         if resume_step is not None and source is not None and source.exists():
             with source.open(newline="") as f:
                 kept = [r for r in csv.DictReader(f) if int(r["step"]) <= resume_step]
-        tmp = path.with_name(f".{path.name}.tmp")
-        with tmp.open("w", newline="") as f:
+        with atomic_output(path) as tmp, tmp.open("w", newline="") as f:
             w = csv.DictWriter(f, LOG_FIELDS)
             w.writeheader()
             w.writerows(kept)
-        os.replace(tmp, path)
         self.f = path.open("a", newline="")
         self.w = csv.DictWriter(self.f, LOG_FIELDS)
 

@@ -3,13 +3,14 @@ of each epoch (``log.csv``: :mod:`.log`)."""
 
 from __future__ import annotations
 
-import os
 import random
 import shutil
 from pathlib import Path
 
 import numpy as np
 import torch
+
+from ..outputs import atomic_output
 
 
 def rng_state() -> dict:
@@ -38,6 +39,5 @@ def epoch_order(n: int, seed: int, epoch: int) -> torch.Tensor:
 
 
 def copy_atomic(src: Path, dst: Path) -> None:
-    tmp = dst.with_name(f".{dst.name}.tmp")
-    shutil.copyfile(src, tmp)
-    os.replace(tmp, dst)
+    with atomic_output(dst) as tmp:
+        shutil.copyfile(src, tmp)
