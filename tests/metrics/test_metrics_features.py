@@ -71,3 +71,19 @@ def test_degenerate_inputs_give_no_inliers():
     with pytest.raises(ValueError, match="unknown robust estimator"):
         F.verify(np.random.rand(20, 2).astype(np.float32), np.random.rand(20, 2).astype(np.float32),
                  None, 1.0, 0.999, method="lmeds")
+
+
+def test_an_opencv_estimator_failure_means_no_inliers():
+    """Ten matches of four distinct points (low-texture H.264): MAGSAC's findFundamentalMat raises
+    an assertion ("!model.empty()") on these; the pair must just have no inliers."""
+    import cv2
+
+    from marinesnow.metrics.features import estimate, verify
+
+    p1 = np.float32([[21.94, 11.94], [61.83, 0.86], [32.33, 1.05], [21.94, 11.94], [47.67, 40.87],
+                     [21.94, 11.94], [47.67, 40.87], [32.33, 1.05], [61.83, 0.86], [61.83, 0.86]])
+    p2 = np.float32([[21.49, 11.98], [62.07, 1.38], [32.30, 1.10], [21.77, 12.56], [47.51, 41.21],
+                     [21.89, 11.96], [47.06, 40.90], [32.31, 0.31], [61.46, 0.63], [61.07, 0.25]])
+    assert estimate(cv2.findFundamentalMat, p1, p2, cv2.USAC_MAGSAC, 1.0, 0.999) is None
+    mask = verify(p1, p2, None, 1.0, 0.999, min_matches=8, method="magsac")
+    assert mask.shape == (10,) and not mask.any()

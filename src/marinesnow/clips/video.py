@@ -19,6 +19,7 @@ with FFV1's reversible colour transform), so the round trip of RGB frames is bit
 from __future__ import annotations
 
 import contextlib
+import logging
 import math
 import os
 from collections.abc import Iterable, Iterator
@@ -37,6 +38,10 @@ _CONTAINER_FORMATS = {".mkv": "matroska", ".mp4": "mp4", ".mov": "mov", ".avi": 
 # FFmpeg's own messages: errors are captured while decoding (a decoder that conceals damage,
 # e.g. FFV1's "slice CRC mismatch", only says so in its log) and reported as one line.
 av.logging.set_level(av.logging.ERROR)
+# ... and never printed by themselves ("moov atom not found" on stderr before our one line):
+# PyAV hands them to Python's logging under "libav", whose last-resort handler is stderr.
+logging.getLogger("libav").addHandler(logging.NullHandler())
+logging.getLogger("libav").propagate = False
 _AV_ERROR = 16  # AV_LOG_ERROR
 
 

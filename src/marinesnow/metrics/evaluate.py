@@ -152,6 +152,11 @@ def read_intrinsics(path: str | os.PathLike, width: int, height: int) -> np.ndar
         raise UserError(path, "does not exist") from None
     except (ValueError, KeyError, TypeError) as err:
         raise UserError(path, f"is not an intrinsics file with fx, fy, cx, cy, width, height ({err})") from None
+    for key, v in (("fx", fx), ("fy", fy), ("width", w0), ("height", h0)):
+        if not (np.isfinite(v) and v > 0):
+            raise UserError(path, f"key '{key}': {v:g} must be a positive number")
+    if not (np.isfinite(cx) and np.isfinite(cy)):
+        raise UserError(path, "keys 'cx', 'cy' must be finite numbers")
     sx, sy = width / w0, height / h0
     return np.array([[fx * sx, 0, (cx + 0.5) * sx - 0.5], [0, fy * sy, (cy + 0.5) * sy - 0.5], [0, 0, 1.0]])
 
@@ -181,6 +186,17 @@ def read_depths(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
     return frames, depths
 
 
+def _check_twin(clean, frames: dict, n_frames: int, first_frame: int, width: int, height: int) -> None:
+    """A clean twin scores every frame or none: refuse one of another size or length."""
+    h, w = next(iter(frames.values())).shape[:2]
+    if (w, h) != (width, height):
+        raise UserError(clean, f"is {w}x{h} but the video is {width}x{height}: the clean twin must match it")
+    missing = [f for f in range(first_frame, first_frame + n_frames) if f not in frames]
+    if missing:
+        raise UserError(clean, f"has {n_frames - len(missing)} of the video's {n_frames} frames "
+                               f"(none for frame {missing[0]}): the clean twin must cover every frame")
+
+
 def load_ground_truth(n_frames: int, first_frame: int, fps: Fraction, width: int, height: int,
                       clean=None, poses=None, intrinsics=None, depth=None) -> GroundTruth:
     """Read the ground-truth files that exist, cut to recording frames ``first_frame`` … ``+ n_frames``."""
@@ -193,6 +209,7 @@ def load_ground_truth(n_frames: int, first_frame: int, fps: Fraction, width: int
             g.clean[fr.index] = fr.image
         if not g.clean:
             raise UserError(clean, f"has no frames in {first_frame}–{last - 1} (the sequence's range)")
+        _check_twin(clean, g.clean, n_frames, first_frame, width, height)
     if poses is not None:
         g.trajectory = read_trajectory(poses, float(fps))
     if intrinsics is not None:

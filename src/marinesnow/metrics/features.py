@@ -92,6 +92,17 @@ def ratio_matches(desc1, desc2, norm: int, ratio: float) -> np.ndarray:
     return np.array(good, np.int64).reshape(-1, 2)
 
 
+def estimate(fn, *args, **kwargs):
+    """``fn(*args, **kwargs)`` for an OpenCV estimator (findFundamentalMat, findEssentialMat,
+    recoverPose, ...), or ``None`` when it fails: on degenerate input (a few matches, duplicate
+    points of low-texture video) OpenCV raises assertions, and a failed fit means no inliers for
+    the pair, never a crash. ``None`` is also what OpenCV returns for "no model found"."""
+    try:
+        return fn(*args, **kwargs)
+    except cv2.error:
+        return None
+
+
 def verify(p1: np.ndarray, p2: np.ndarray, K: np.ndarray | None, threshold_px: float,
            confidence: float, min_matches: int = 8, method: str = "magsac") -> np.ndarray:
     """Inlier mask ``(M,)`` bool of matched points under RANSAC two-view geometry.
@@ -104,10 +115,12 @@ def verify(p1: np.ndarray, p2: np.ndarray, K: np.ndarray | None, threshold_px: f
     if m < max(min_matches, 8 if K is None else 5):
         return np.zeros(m, bool)
     if K is not None:
-        e, mask = cv2.findEssentialMat(p1, p2, K, method=_method(method), prob=confidence, threshold=threshold_px)
+        res = estimate(cv2.findEssentialMat, p1, p2, K, method=_method(method), prob=confidence,
+                       threshold=threshold_px)
     else:
-        e, mask = cv2.findFundamentalMat(p1, p2, _method(method), threshold_px, confidence)
-    if e is None or mask is None:
+        res = estimate(cv2.findFundamentalMat, p1, p2, _method(method), threshold_px, confidence)
+    e, mask = res if res is not None else (None, None)
+    if e is None or mask is None or len(mask) != m:
         return np.zeros(m, bool)
     return mask.ravel().astype(bool)
 
@@ -119,11 +132,14 @@ def relative_pose(p1: np.ndarray, p2: np.ndarray, K: np.ndarray, threshold_px: f
     ``x2 = R x1 + t`` for a point in the two camera frames (OpenCV's ``recoverPose``
     convention), from the RANSAC essential matrix and the cheirality check.
     """
-    e, mask = cv2.findEssentialMat(p1, p2, K, method=_method(method), prob=confidence, threshold=threshold_px)
-    if e is None:
+    res = estimate(cv2.findEssentialMat, p1, p2, K, method=_method(method), prob=confidence, threshold=threshold_px)
+    if res is None or res[0] is None:
         raise ValueError("no essential matrix could be estimated")
-    e = e[:3]
-    _, r, t, mask = cv2.recoverPose(e, p1, p2, K, mask=mask)
+    e, mask = res
+    pose = estimate(cv2.recoverPose, e[:3], p1, p2, K, mask=mask)
+    if pose is None:
+        raise ValueError("no relative pose could be recovered")
+    _, r, t, mask = pose
     return r, t.ravel() / np.linalg.norm(t), mask.ravel().astype(bool)
 
 

@@ -61,6 +61,12 @@ def write_tum(path: str | os.PathLike, stamps: np.ndarray, poses: np.ndarray) ->
         np.savetxt(tmp, rows, fmt="%.9f", header="timestamp tx ty tz qx qy qz qw")
 
 
+def _finite_rows(path: Path, rows: np.ndarray) -> None:
+    bad = ~np.isfinite(rows).all(axis=1)
+    if bad.any():
+        raise UserError(path, f"row {int(np.argmax(bad)) + 1} of the data holds NaN or infinity")
+
+
 def read_tum(path: str | os.PathLike, fps: float, unit: str = "m") -> Trajectory:
     """A TUM file; each stamp ``t`` is frame ``round(t * fps)`` of the recording."""
     path = Path(path)
@@ -70,6 +76,10 @@ def read_tum(path: str | os.PathLike, fps: float, unit: str = "m") -> Trajectory
         raise UserError(path, f"is not a TUM trajectory (t tx ty tz qx qy qz qw): {err}") from None
     if rows.shape[1] != 8:
         raise UserError(path, f"has {rows.shape[1]} columns; a TUM trajectory has 8 (t tx ty tz qx qy qz qw)")
+    _finite_rows(path, rows)
+    norms = np.linalg.norm(rows[:, 4:8], axis=1)
+    if (norms < 1e-9).any():
+        raise UserError(path, f"row {int(np.argmax(norms < 1e-9)) + 1}: the quaternion qx qy qz qw is zero")
     frames = np.rint(rows[:, 0] * fps).astype(np.int64)
     rot = Rotation.from_quat(rows[:, 4:8]).as_matrix()
     return Trajectory(frames, rows[:, 1:4].copy(), rot, unit)
@@ -88,6 +98,7 @@ def read_subvo(path: str | os.PathLike) -> Trajectory:
         raise UserError(path, f"is not a SUBVO ground truth (X,Z in cm per row): {err}") from None
     if rows.shape[1] != 2:
         raise UserError(path, f"has {rows.shape[1]} columns; SUBVO's gt1.csv has 2 (X, Z in cm)")
+    _finite_rows(path, rows)
     pos = np.column_stack([rows[:, 0], np.zeros(len(rows)), rows[:, 1]])
     return Trajectory(np.arange(len(rows)), pos, None, "cm")
 

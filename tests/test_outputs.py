@@ -1,0 +1,71 @@
+"""The one temp-file helper and the one output-path guard (marinesnow.outputs)."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+
+import pytest
+
+from marinesnow.errors import UserError
+from marinesnow.outputs import atomic_output, check_paths, sweep_stale, temporary_path
+
+
+def test_check_paths_refuses_an_output_that_is_an_input_or_another_output(tmp_path):
+    src = tmp_path / "rec.mp4"
+    src.write_bytes(b"footage")
+    link = tmp_path / "link.mp4"
+    link.symlink_to(src)
+    hard = tmp_path / "hard.mp4"
+    os.link(src, hard)
+    for out in (src, link, hard, tmp_path / "sub" / ".." / "rec.mp4"):
+        with pytest.raises(UserError, match="is the input"):
+            check_paths([src], [out])
+    with pytest.raises(UserError, match="is also the output"):
+        check_paths([src], [tmp_path / "a.mkv", tmp_path / "a.mkv"])
+    check_paths([src, None], [tmp_path / "a.mkv", None, tmp_path / "a.json"])
+    assert src.read_bytes() == b"footage"
+
+
+def test_a_stale_temp_of_a_dead_process_is_swept_on_the_next_write(tmp_path):
+    out = tmp_path / "clip.mkv"
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True,
+                          text=True).stdout.strip()
+    stale = tmp_path / f".clip.tmp{dead}.mkv"
+    stale.write_bytes(b"half")
+    alive = tmp_path / f".clip.tmp{os.getppid()}.mkv"  # a live process's: left alone
+    alive.write_bytes(b"busy")
+    other = tmp_path / f".other.tmp{dead}.mkv"  # another output's: not this write's business
+    other.write_bytes(b"x")
+    with atomic_output(out) as tmp:
+        tmp.write_bytes(b"done")
+    assert out.read_bytes() == b"done"
+    assert not stale.exists() and alive.exists() and other.exists()
+    assert sweep_stale(tmp_path / "other.mkv") == [other]
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_a_signal_removes_the_temp_files_being_written(tmp_path, sig):
+    script = textwrap.dedent(f"""
+        import sys, time
+        from marinesnow.outputs import atomic_output
+        with atomic_output({str(tmp_path / "out.bin")!r}) as tmp:
+            tmp.write_bytes(b"partial")
+            print(tmp, flush=True)
+            time.sleep(60)
+    """)
+    p = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    tmp = p.stdout.readline().strip()
+    assert os.path.exists(tmp)
+    p.send_signal(sig)
+    p.wait(timeout=30)
+    assert p.returncode != 0
+    assert sorted(os.listdir(tmp_path)) == []
+
+
+def test_temporary_path_keeps_folder_and_suffix(tmp_path):
+    tmp = temporary_path(tmp_path / "a.b.mkv")
+    assert tmp.parent == tmp_path and tmp.name == f".a.b.tmp{os.getpid()}.mkv"
