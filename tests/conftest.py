@@ -47,6 +47,24 @@ def make_h264(path: Path, n: int, fps: int = 10, gop_s: float = 6.0, h: int = 48
     return path
 
 
+def make_stand_in(path: Path, seconds: int, w: int = 2048, h: int = 1080, fps: int = 25) -> Path:
+    """A two-frame H.264 video whose header says ``seconds`` long at ``w``x``h``: a stand-in
+    recording for dry runs, which probe durations and sizes but decode nothing."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with av.open(str(path), "w") as c:
+        s = c.add_stream("libx264", rate=fps, options={"preset": "ultrafast"})
+        s.width, s.height, s.pix_fmt = w, h, "yuv420p"
+        s.codec_context.time_base = Fraction(1, fps)
+        for pts in (0, seconds * fps):
+            f = av.VideoFrame.from_ndarray(np.zeros((h, w, 3), np.uint8), format="rgb24")
+            f.pts, f.time_base = pts, s.codec_context.time_base
+            for p in s.encode(f):
+                c.mux(p)
+        for p in s.encode():
+            c.mux(p)
+    return path
+
+
 @pytest.fixture(scope="session")
 def h264_recording(tmp_path_factory) -> Path:
     """40 s at 10 fps, a keyframe every 6 s (so most clip starts fall between keyframes)."""

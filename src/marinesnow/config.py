@@ -10,6 +10,7 @@ their defaults from here. :func:`check_config` reports the first problem as
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import functools
 import hashlib
@@ -226,3 +227,87 @@ def config_hash(config: dict) -> str:
     """sha256 of the config as canonical JSON: the same settings give the same hash."""
     blob = json.dumps(config, sort_keys=True, separators=(",", ":"), default=str)
     return hashlib.sha256(blob.encode()).hexdigest()
+
+
+# ------------------------------------------------------------------ plan-time checks
+
+
+def simulated_recordings(config: dict) -> set[str]:
+    """Recording ids whose file the workflow renders itself (``simulate.out_dir/NAME/...``):
+    they need not exist when the workflow starts."""
+    sim = config.get("simulate") or {}
+    sim_dir = Path(sim.get("out_dir", "resources/demo"))
+    names = set(sim.get("recordings") or {})
+    return {rid for rid, rec in (config.get("recordings") or {}).items()
+            if Path(rec["path"]).parent.parent == sim_dir and Path(rec["path"]).parent.name in names}
+
+
+def _probe_cached(path: Path, fps, cache: dict) -> dict:
+    """``{duration, width, height}`` of a recording, from ``cache`` when its path, size, mtime
+    (and for a folder, its file count) are unchanged; probing an hours-long video reads only its
+    header, but a frame folder opens every image's header, so the cache matters there."""
+    from .clips.video import probe
+
+    st = path.stat()
+    count = sum(1 for _ in path.iterdir()) if path.is_dir() else 0
+    key = f"{path.resolve()}|{st.st_size}|{st.st_mtime_ns}|{count}|{fps}"
+    if key not in cache:
+        info = probe(path, fps)
+        cache[key] = {"duration": info.duration, "width": info.width, "height": info.height,
+                      "fps": str(info.fps)}
+    return cache[key]
+
+
+def check_plan(config: dict, source: str = "config", cache_path: str | Path | None = None) -> None:
+    """What a dry run can know beyond the schema, as one :class:`UserError` line naming the key:
+    every recording path exists (unless the workflow renders it), every clip lies within its
+    recording, patch boxes lie inside the frame, holdout ids name configured clips.
+    Recordings are probed once and remembered in ``cache_path`` (JSON) by path, size and mtime."""
+    cache_path = Path(cache_path) if cache_path is not None else None
+    cache = {}
+    if cache_path is not None and cache_path.is_file():
+        with contextlib.suppress(ValueError, OSError):
+            cache = json.loads(cache_path.read_text())
+    before = dict(cache)
+    simulated = simulated_recordings(config)
+    infos = {}
+    for rid, rec in (config.get("recordings") or {}).items():
+        if rid in simulated:
+            continue
+        p = Path(rec["path"])
+        if not p.exists():
+            raise UserError(source, f"key 'recordings.{rid}.path': {p} does not exist")
+        try:
+            infos[rid] = _probe_cached(p, rec.get("fps"), cache)
+        except UserError as err:
+            raise UserError(source, f"key 'recordings.{rid}.path': {err}") from None
+    if cache_path is not None and cache != before:
+        with contextlib.suppress(OSError, UserError):
+            from .outputs import write_json
+
+            write_json(cache_path, cache)
+    for c in clips(config):
+        info = infos.get(c.recording)
+        if info is None:
+            continue
+        key = f"{[s for s, k in CLIP_SECTIONS.items() if k == c.kind][0]}.{c.id}"
+        half = Fraction(1, 2) / Fraction(info["fps"])
+        if c.end > Fraction(repr(info["duration"])) + half:
+            raise UserError(source, f"key '{key}.end': {float(c.end):g} s is past the end of recording "
+                                    f"{c.recording!r} ({info['duration']:g} s)")
+        if isinstance(c.patches, list):
+            for i, (x, y, w, h) in enumerate(c.patches):
+                if x + w > info["width"] or y + h > info["height"]:
+                    raise UserError(source, f"key '{key}.patches.{i}': box [{x}, {y}, {w}, {h}] is outside the "
+                                            f"{info['width']}x{info['height']} frame of {c.recording!r}")
+    _check_holdout(config, source)
+
+
+def _check_holdout(config: dict, source: str) -> None:
+    hold = ((config.get("dataset") or {}).get("holdout")) or {}
+    for kind, section in (("clean", "clean_clips"), ("masks", "snow_clips")):
+        known = set(config.get(section) or {})
+        for i, cid in enumerate(hold.get(kind) or []):
+            if str(cid).split("/")[0] not in known:
+                raise UserError(source, f"key 'dataset.holdout.{kind}.{i}': {cid!r} is not one of the {section} "
+                                        f"({', '.join(sorted(known)) or 'none'})")

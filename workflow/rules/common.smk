@@ -18,8 +18,38 @@ try:
     validate(config, SCHEMA)  # fills in the schema's defaults
     for _m, _spec in config["enhance"]["methods"].items():
         method_settings(_m, _spec, where=f"{CONFIG_SOURCE}: key enhance.methods.{_m}")
+    # what a dry run can know: recordings exist, clips lie within them, boxes inside the frame
+    msconfig.check_plan(config, source=CONFIG_SOURCE, cache_path=".snakemake/marinesnow/probe-cache.json")
 except UserError as err:
     sys.exit(f"marinesnow: config error: {err}")
+
+
+def config_stamp(path="results/config.sha256", report="results/report.html"):
+    """A file holding this config's hash, rewritten only when the hash changes.
+
+    Snakemake 9 plans a job whose output exists only for a newer input or for a change its
+    metadata store (.snakemake/metadata) records: a new evaluation sequence adds inputs to the
+    existing report, and without that store (a fresh clone after `dvc pull`, results copied
+    from a cluster, `rm -rf .snakemake`) nothing noticed, so nothing ran. The report takes this
+    file as an input, so another config makes it newer than the report: the report and every
+    missing output it needs are planned whatever metadata exists, and outputs of another
+    config never pass for this one's. The page records the hash it was built from: when that is
+    this config's, the stamp is dated before the page (a dry run of another config, or a fresh
+    clone of results this config made, plans nothing)."""
+    from marinesnow.outputs import atomic_output
+    from marinesnow.report import recorded_config_hash
+
+    digest = msconfig.config_hash(config)
+    p = Path(path)
+    if not p.is_file() or p.read_text().strip() != digest:
+        with atomic_output(p) as tmp:
+            tmp.write_text(f"{digest}\n")
+    if recorded_config_hash(report) == digest:
+        t = os.stat(report).st_mtime - 1
+        if p.stat().st_mtime > t:
+            os.utime(p, (t, t))
+    return path
+
 
 CLIPS = {(c.kind, c.id): c for c in msconfig.clips(config)}
 CLIP_KINDS = sorted({kind for kind, _ in CLIPS} | set(msconfig.CLIP_SECTIONS.values()))

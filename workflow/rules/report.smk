@@ -5,6 +5,7 @@
 rule report:
     input:
         **REPORT_SECTIONS,
+        config_hash=config_stamp(),
     output:
         "results/report.html",
     log:

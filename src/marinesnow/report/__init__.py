@@ -11,9 +11,11 @@ from __future__ import annotations
 import datetime as _dt
 import html
 import importlib
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from ..config import config_hash
 from ..outputs import atomic_output
 from ..report import provenance
 from .layout import page
@@ -29,6 +31,23 @@ class ReportContext:
     options: dict = field(default_factory=dict)
 
 
+#: the page ends with ``<!-- CONFIG_MARK <sha256> -->``: the config it was built from
+CONFIG_MARK = "marinesnow-config-sha256:"
+
+
+def recorded_config_hash(path: str | Path) -> str | None:
+    """The config hash a report page was built from (``None``: no page, or an older one)."""
+    try:
+        with open(path, "rb") as f:
+            f.seek(0, 2)
+            f.seek(max(0, f.tell() - 200))
+            tail = f.read().decode("utf-8", "replace")
+    except OSError:
+        return None
+    m = re.search(re.escape(CONFIG_MARK) + r" ([0-9a-f]{64})", tail)
+    return m.group(1) if m else None
+
+
 def build_report(sections: dict[str, list[str]], out: str | Path, config: dict,
                  options: dict | None = None) -> None:
     """Render every registered section into ``out`` (written atomically)."""
@@ -42,5 +61,6 @@ def build_report(sections: dict[str, list[str]], out: str | Path, config: dict,
     title = ctx.options.get("title", "Marine snow removal — pipeline report")
     generated = _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M UTC")
     text = page(title, f"Generated {html.escape(generated)}", fragments)
+    text += f"\n<!-- {CONFIG_MARK} {config_hash(config)} -->\n"  # read back by recorded_config_hash
     with atomic_output(out) as tmp:
         Path(tmp).write_text(text, encoding="utf-8")
