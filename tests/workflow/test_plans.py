@@ -55,14 +55,14 @@ def test_slurm_profile_plans_the_same_jobs_with_cluster_resources(demo_copy):
 
 @pytest.fixture(scope="module")
 def paper_copy(tmp_path_factory) -> Path:
-    """config/paper.yaml with a stand-in at every recording path: a 2048x1080 header of 5 min (a
+    """config/paper.yaml with a stand-in at every recording path: a 2048x1080 header of an hour (a
     dry run probes each recording's duration and size, decoding nothing)."""
     from conftest import make_stand_in
 
     work = copy_workflow(tmp_path_factory.mktemp("paper") / "repo")
     cfg = yaml.safe_load((work / "config" / "paper.yaml").read_text())
     for rec in cfg["recordings"].values():
-        make_stand_in(work / rec["path"], 300)
+        make_stand_in(work / rec["path"], 3600)
     return work
 
 

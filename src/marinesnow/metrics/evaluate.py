@@ -186,17 +186,6 @@ def read_depths(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
     return frames, depths
 
 
-def _check_twin(clean, frames: dict, n_frames: int, first_frame: int, width: int, height: int) -> None:
-    """A clean twin scores every frame or none: refuse one of another size or length."""
-    h, w = next(iter(frames.values())).shape[:2]
-    if (w, h) != (width, height):
-        raise UserError(clean, f"is {w}x{h} but the video is {width}x{height}: the clean twin must match it")
-    missing = [f for f in range(first_frame, first_frame + n_frames) if f not in frames]
-    if missing:
-        raise UserError(clean, f"has {n_frames - len(missing)} of the video's {n_frames} frames "
-                               f"(none for frame {missing[0]}): the clean twin must cover every frame")
-
-
 def load_ground_truth(n_frames: int, first_frame: int, fps: Fraction, width: int, height: int,
                       clean=None, poses=None, intrinsics=None, depth=None) -> GroundTruth:
     """Read the ground-truth files that exist, cut to recording frames ``first_frame`` … ``+ n_frames``."""
@@ -209,7 +198,7 @@ def load_ground_truth(n_frames: int, first_frame: int, fps: Fraction, width: int
             g.clean[fr.index] = fr.image
         if not g.clean:
             raise UserError(clean, f"has no frames in {first_frame}–{last - 1} (the sequence's range)")
-        _check_twin(clean, g.clean, n_frames, first_frame, width, height)
+        gt_mod.check_clean_twin(clean, g.clean, n_frames, first_frame, width, height)
     if poses is not None:
         g.trajectory = read_trajectory(poses, float(fps))
     if intrinsics is not None:

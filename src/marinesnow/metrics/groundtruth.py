@@ -25,6 +25,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from ..errors import UserError
+
 # --------------------------------------------------------------------------- pixels
 
 
@@ -287,3 +289,14 @@ def backproject_depths(poses: np.ndarray, K: np.ndarray, depths: np.ndarray, str
         pc = rays[ok] * z[ok][:, None]
         out.append(pc @ pose[:3, :3].T + pose[:3, 3])
     return np.concatenate(out) if out else np.zeros((0, 3))
+
+
+def check_clean_twin(clean, frames: dict, n_frames: int, first_frame: int, width: int, height: int) -> None:
+    """A clean twin scores every frame or none: refuse one of another size or length."""
+    h, w = next(iter(frames.values())).shape[:2]
+    if (w, h) != (width, height):
+        raise UserError(clean, f"is {w}x{h} but the video is {width}x{height}: the clean twin must match it")
+    missing = [f for f in range(first_frame, first_frame + n_frames) if f not in frames]
+    if missing:
+        raise UserError(clean, f"has {n_frames - len(missing)} of the video's {n_frames} frames "
+                               f"(none for frame {missing[0]}): the clean twin must cover every frame")
