@@ -194,3 +194,59 @@ def test_a_full_disk_is_one_line_and_leaves_nothing(footage, tmp_path, command):
     assert r.returncode == 2 and len(lines) == 1 and str(out) in lines[0], r.stderr
     assert "too large" in lines[0].lower() or "no space" in lines[0].lower(), lines[0]
     assert list(tmp_path.iterdir()) == []
+
+
+# ------------------------------------------------------------------ one Snakemake rule per stage
+
+
+@pytest.fixture(scope="module")
+def workflow_copy(tmp_path_factory, footage) -> Path:
+    """A small workflow: a recording, a snow clip with a fixed patch, an evaluation sequence;
+    everything up to the stage under test built once."""
+    sys.path.insert(0, str(Path(__file__).parent / "workflow"))
+    from workflow_util import copy_workflow, snakemake
+
+    snow = footage / "snow.mkv"
+    if not snow.exists():
+        test_masks_killed(footage)
+    config = {
+        "recordings": {"rec": {"path": str(footage / "rec.mp4")}, "snow": {"path": str(snow)}},
+        "snow_clips": {"s": {"recording": "snow", "start": 0, "end": 10, "patches": [[8, 8, 64, 48]]}},
+        "eval_sequences": {"e": {"recording": "rec", "start": 0, "end": 8}},
+        "clips": {"preview": True},
+        "enhance": {"methods": {"none": {}, "median_temporal": {"k": 3, "frames": 3}}, "preview": False,
+                    "stills": 1},
+        "metrics": {"sfm": {"stride": 2}, "dense": {"backend": "cpu"}},
+    }
+    work = copy_workflow(tmp_path_factory.mktemp("wf") / "repo", config)
+    snakemake(work, "-j1", "results/enhanced/none/e.mkv", "results/clips/snow/s.mkv")
+    return work
+
+
+RULES = {  # stage: (target, the outputs its job writes)
+    "clips": ("results/clips/eval/e.mkv", ["results/clips/eval/e.mkv", "results/clips/eval/e.json",
+                                          "results/clips/eval/e.preview.mp4"]),
+    "masks": ("results/masks/s/masks.npy", ["results/masks/s"]),
+    "enhance": ("results/enhanced/median_temporal/e.mkv", ["results/enhanced/median_temporal"]),
+    "metrics": ("results/metrics/median_temporal/e/metrics.json", ["results/metrics/median_temporal"]),
+}
+
+
+@pytest.mark.parametrize("stage", list(RULES))
+def test_a_snakemake_rule_killed(workflow_copy, stage):
+    import shutil
+
+    target, outputs = RULES[stage]
+    work = workflow_copy
+    snake = str(Path(sys.executable).with_name("snakemake"))
+
+    def fresh():
+        for o in outputs:
+            p = work / o
+            shutil.rmtree(p, ignore_errors=True) if p.is_dir() else p.unlink(missing_ok=True)
+        subprocess.run([snake, "--unlock"], cwd=work, capture_output=True)
+
+    run = [snake, "-j1", "--rerun-incomplete", target]
+    kill_and_rerun(f"snakemake rule {stage}", run, work / "results" / Path(outputs[0]).relative_to("results").parts[0],
+                   work, 10 + list(RULES).index(stage), fresh,
+                   rerun_argv=["sh", "-c", f"{snake} --unlock >/dev/null 2>&1; {' '.join(run)}"])
