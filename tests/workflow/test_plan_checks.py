@@ -114,3 +114,10 @@ def test_a_new_sequence_is_planned_without_snakemake_metadata(tmp_path):
     # back to the config the results were made with: nothing to do (the dry runs changed nothing)
     shutil.rmtree(work / ".snakemake")
     assert "Nothing to be done" in snakemake(work, "-n").stdout
+
+
+def test_a_duplicate_key_in_a_config_file_names_the_file_and_line(small):
+    work, _ = small
+    (work / "dup.yaml").write_text("seed: 1\nseed: 2\n")
+    r = snakemake(work, "-n", "--configfile", "config/config.yaml", "dup.yaml", check=False)
+    assert r.returncode != 0 and "dup.yaml:2: is not valid YAML (duplicate key 'seed')" in r.stderr, r.stderr[-2000:]

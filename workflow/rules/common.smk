@@ -14,6 +14,8 @@ SCHEMA = "../schemas/config.schema.yaml"
 
 # One clear line naming the key and the reason, instead of a schema dump.
 try:
+    for _f in workflow.configfiles:  # Snakemake's YAML reader keeps the last of a duplicate key
+        msconfig.load_yaml(_f)
     msconfig.check_config(config, workflow.source_path(SCHEMA), source=CONFIG_SOURCE)
     validate(config, SCHEMA)  # fills in the schema's defaults
     for _m, _spec in config["enhance"]["methods"].items():
