@@ -121,13 +121,17 @@ def test_clean_twin_of_another_size_or_length_is_refused(rec, tmp_path, capsys):
     assert not (tmp_path / "m" / "metrics.json").exists()
 
 
-def test_ffmpeg_says_nothing_of_its_own(rec, tmp_path, capfd):
+def test_ffmpeg_says_nothing_of_its_own(rec, tmp_path):
+    """A subprocess: under pytest, logging has handlers, and FFmpeg's lines would not reach stderr."""
+    import subprocess
+    import sys
+
     trunc = tmp_path / "trunc.mp4"
     trunc.write_bytes(rec.read_bytes()[:3000])  # no moov atom: FFmpeg logs "moov atom not found"
-    with pytest.raises(SystemExit):
-        main(["extract", str(trunc), "--start", "0", "--end", "1", "--out", str(tmp_path / "c.mkv"), "-q"])
-    err = capfd.readouterr().err.strip()
-    assert len(err.splitlines()) == 1 and str(trunc) in err, err
+    r = subprocess.run([sys.executable, "-m", "marinesnow.cli", "extract", str(trunc), "--start", "0", "--end", "1",
+                        "--out", str(tmp_path / "c.mkv"), "-q"], capture_output=True, text=True)
+    err = r.stderr.strip()
+    assert r.returncode == 2 and len(err.splitlines()) == 1 and str(trunc) in err, err
 
 
 def test_yaml_duplicate_key_and_syntax_error_name_file_and_line(rec, tmp_path, capsys):
