@@ -50,6 +50,8 @@ def snapshot(folder: Path) -> dict[str, str]:
     out = {}
     for p in sorted(folder.rglob("*")):
         rel = p.relative_to(folder).as_posix()
+        if p.name.startswith(".") and ".tmp" in p.name:
+            continue  # temporary files: counted by temp_files
         if p.is_file() and not rel.startswith((".snakemake", "results/logs", "results/benchmarks")):
             out[rel] = _digest(p)
     return out
