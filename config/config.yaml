@@ -27,7 +27,7 @@ simulate:
       start_x_m: 21
       depth_every: 0
       camera: {altitude_m: 1.5, heading_deg: 25, pitch_deg: 40}
-      snow: {density_per_m3: 1000, seed: 12, current_mps: [0.05, 0.02, 0.0]}
+      snow: {density_per_m3: 1000, seed: 12, current_mps: [0.05, 0.02, 0.0], gusts: {log_std: 0.5}}
     eval_heavy:              # evaluation: another stretch of the pipeline, heavy snow ...
       path: survey
       duration_s: 10

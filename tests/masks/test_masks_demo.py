@@ -1,19 +1,17 @@
 """Masks on the demo hover recording (static camera, heavy snow) against the simulator's truth.
 
 * the temporal median of each patch recovers the clean twin's background within sensor noise;
-* the masks' particles per frame correlate (Pearson >= 0.8, over every frame of every mask)
-  with the simulator's visible particles in the patch (those at least as bright as the masks'
-  snow threshold).
+* the masks' particles per frame correlate (Pearson >= 0.8, within each mask and over every
+  frame of every mask) with the simulator's visible particles in the patch (those at least as
+  bright as the masks' snow threshold).
 
-Per mask the correlation is bounded by how little the true count varies over a clip of steady
-snow: the demo's heavy snow has ~150-250 visible particles per patch and frame, varying by
-+-10, while counting connected components in so crowded a layer is off by about as much
-(particles overlap and merge, or straddle the border; even the noise-free layer, snowy - clean,
-counted the same way does no better). So the 0.8 applies to all masks' frames together (the
-count must follow the truth across patches of different snow density and over time), and each
-mask's mean count must be within 25 % of its truth (merging undercounts crowded snow by ~20 %).
-A per-mask correlation floor is not asserted: on a fresh 15 s render one patch gave r = 0.23
-(0.38-0.83 on others). Time-varying snow density in the hover spec would make it meaningful.
+Within each mask, too, the count must follow the truth (Pearson >= 0.8): the demo's hover spec
+has snow that comes in gusts (``snow.gusts``), so the true count per patch moves by a factor of
+2-5 over the clip and dominates the counting error of connected components in crowded snow
+(particles overlap and merge, or straddle the border: ~+-10 per frame). At steady snow the
+true count varied by only +-10 too, and one patch gave r = 0.23 (0.38-0.83 on others); that is
+why this check once had to be dropped. Each mask's mean count must also be within 25 % of its
+truth (merging undercounts crowded snow by ~20 %).
 
 Uses ``resources/demo/hover_heavysnow`` (``$MARINESNOW_DEMO/hover_heavysnow``) when the workflow
 has rendered it; otherwise renders the configured spec (``simulate.recordings.hover_heavysnow``,
@@ -105,7 +103,9 @@ def test_hover_masks_match_the_simulators_truth(hover, config, tmp_path):
         ours = np.asarray(patch["stats"]["particles"], float)
         r = np.corrcoef(ours, truth)[0, 1]
         what = f"{patch['id']} {patch['box']}: Pearson {r:.3f}, ours {ours.mean():.1f}, truth {truth.mean():.1f}/frame"
-        assert abs(ours.mean() - truth.mean()) <= 0.25 * truth.mean(), what
+        print(what)
+        assert truth.max() >= 2 * max(truth.min(), 1), f"{what}: the truth must vary (gusts), {truth.min()}-{truth.max()}"
+        assert r >= 0.8 and abs(ours.mean() - truth.mean()) <= 0.25 * truth.mean(), what
         all_ours.append(ours)
         all_truth.append(truth)
     r = np.corrcoef(np.concatenate(all_ours), np.concatenate(all_truth))[0, 1]

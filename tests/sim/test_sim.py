@@ -20,6 +20,7 @@ from marinesnow.clips import video
 from marinesnow.errors import UserError
 from marinesnow.sim import DEFAULTS, Recording, raycast, resolve_spec, simulate_recording
 from marinesnow.sim.camera import read_tum
+from marinesnow.sim.gusts import gust_series
 from marinesnow.sim.noise import gaussian_field, normal_table
 from marinesnow.sim.snow import STAMPS, Particles, footprint_radius, power_law_cdf, sample_diameters, splat
 
@@ -166,8 +167,10 @@ def test_particle_sizes_follow_the_power_law():
 
 
 def test_particle_population_density_sizes_and_albedo():
-    p = resolve_spec({"snow": {"density_per_m3": 400, "albedo_sigma": 0.3, "albedo_median": 0.4}})["snow"]
+    p = resolve_spec({"snow": {"density_per_m3": 400, "albedo_sigma": 0.3, "albedo_median": 0.4,
+                               "gusts": {"log_std": 0, "patchiness": 0}}})["snow"]
     parts = Particles(p, np.zeros(3), np.array([1.0, 0.0, 0.0]))
+    assert parts.cap == 1 and parts.present(1.0).all()  # steady snow: every particle, always
     # Inside the smallest cube all size classes overlap: there the full distribution holds.
     L = p["box_m"][0]
     centre = Particles.box_centre(np.zeros(3), np.array([1.0, 0, 0]), L)
@@ -181,6 +184,37 @@ def test_particle_population_density_sizes_and_albedo():
     assert ks < 1.63 / np.sqrt(n)
     la = np.log(parts.albedo[parts.albedo < 1.0])
     assert abs(np.median(la) - np.log(0.4)) < 0.02 and abs(la.std() - 0.3) < 0.02
+
+
+def test_snow_density_comes_in_gusts_and_patches_around_the_configured_mean():
+    g = {"log_std": 0.5, "tau_s": 3.0, "patchiness": 0.0, "patch_m": 2.0}
+    m = gust_series(g, 4, 100000, 0.1)
+    assert abs(m.mean() - 1) < 0.05 and abs(np.log(m).std() - 0.5) < 0.03
+    lag = int(3.0 / 0.1)
+    x = np.log(m) - np.log(m).mean()
+    assert 0.3 < np.mean(x[lag:] * x[:-lag]) / x.var() < 0.9  # correlated over seconds, not frames
+    # within 20 s at 10 fps the density moves by a factor of 2-5 (every seed tried)
+    ratios = [gust_series(g, s, 200, 0.1).max() / gust_series(g, s, 200, 0.1).min() for s in range(20)]
+    assert np.median(ratios) > 2 and min(ratios) > 1.5 and max(ratios) < 8
+    # the population follows the factor: particles present in the inner cube ~ density * m
+    p = resolve_spec({"snow": {"density_per_m3": 200, "gusts": g}})["snow"]
+    parts = Particles(p, np.zeros(3), np.array([1.0, 0.0, 0.0]))
+    L = p["box_m"][0]
+    centre = Particles.box_centre(np.zeros(3), np.array([1.0, 0, 0]), L)
+    inner = np.all(np.abs(parts.wrapped(np.zeros(3), np.array([1.0, 0, 0])).T - centre) < L / 2 * 0.999, axis=1)
+    for f in (0.5, 1.0, 2.0):
+        expected = 200 * f * L ** 3
+        assert abs((parts.present(f) & inner).sum() - expected) < 4 * np.sqrt(expected)
+    # patches: 1 m cells of the cube hold very different numbers (Poisson alone: ~+-7 %)
+    p = resolve_spec({"snow": {"density_per_m3": 200, "gusts": {"log_std": 0, "patchiness": 0.6,
+                                                                 "patch_m": 2.0}}})["snow"]
+    parts = Particles(p, np.zeros(3), np.array([1.0, 0.0, 0.0]))
+    X = parts.wrapped(np.zeros(3), np.array([1.0, 0, 0]))
+    inner = np.all(np.abs(X.T - centre) < L / 2 * 0.999, axis=1)
+    on = parts.present(1.0) & inner
+    cells = [(on & (X[0] >= c0) & (X[0] < c0 + 1) & (X[1] >= c1) & (X[1] < c1 + 1)).sum()
+             for c0 in np.arange(-0.8, 3.2) for c1 in np.arange(-2, 2)]
+    assert np.std(cells) > 4 * np.sqrt(np.mean(cells))
 
 
 def test_particles_drift_in_all_directions_not_falling():

@@ -283,6 +283,18 @@ properties:
                 near_m: {type: number, minimum: 0, description: "no particle closer than this (the port)"}
                 visible_threshold: {type: number, minimum: 0, description: "display contrast (0-1) from which a particle counts as visible in snow.npz (default 0.012)"}
                 rim: {type: number, minimum: 0, description: "bokeh rim brightening of defocused discs"}
+                gusts:
+                  type: object
+                  additionalProperties: false
+                  description: >-
+                    snow density that changes over seconds: a log-normal factor in time (gusts) times
+                    one in space (patches that drift with the water), both of mean 1, so
+                    density_per_m3 stays the mean; log_std 0 and patchiness 0 give steady snow
+                  properties:
+                    log_std: {type: number, minimum: 0, description: "spread of log density over time (default 0.35; 0.5 moves the count ~3x over 20 s)"}
+                    tau_s: {type: number, exclusiveMinimum: 0, description: "correlation time of the gusts (default 3)"}
+                    patchiness: {type: number, minimum: 0, description: "spread of log density in space (default 0.25)"}
+                    patch_m: {type: number, exclusiveMinimum: 0, description: "size of the patches (default 2)"}
 
   recordings:
     type: object

@@ -92,6 +92,12 @@ DEFAULTS: dict = {
         "near_m": 0.08,                  # nothing closer (the port)
         "visible_threshold": 0.012,      # display contrast (0-1) from which a particle counts as visible
         "rim": 0.15,                     # bokeh rim brightening of defocused discs
+        "gusts": {                       # density changing over seconds (0, 0: steady snow)
+            "log_std": 0.35,             # log-normal spread of the density over time
+            "tau_s": 3.0,                # correlation time of the gusts
+            "patchiness": 0.25,          # log-normal spread of the density in space ...
+            "patch_m": 2.0,              # ... correlated over this distance (patches drift with the water)
+        },
     },
 }
 
@@ -103,7 +109,7 @@ PRESETS: dict = {
 _CHOICES = {"path": ("survey", "hover"), "preset": tuple(PRESETS)}
 _POSITIVE = {"duration_s", "fps", "width", "height", "max_range_m", "exposure_s", "camera.hfov_deg",
              "camera.altitude_m", "optics.focus_m", "scene.grid_m", "snow.size_min_mm", "snow.size_max_mm",
-             "snow.turbulence_tau_s", "sensor.white", "sensor.flicker_tau_s",
+             "snow.turbulence_tau_s", "sensor.white", "sensor.flicker_tau_s", "snow.gusts.tau_s", "snow.gusts.patch_m",
              "scene.pipeline.radius_m", "scene.cable.radius_m", "scene.legs.radius_m", "scene.ripples.wavelength_m"}
 
 

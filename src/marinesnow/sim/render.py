@@ -15,6 +15,7 @@ import numpy as np
 
 from ..sim import raycast
 from .camera import Intrinsics, Path
+from .gusts import gust_series
 from .noise import NoiseBank, gaussian_field
 from .scene import GROWTH, STEEL, Scene, _smoothstep
 from .snow import Particles
@@ -67,6 +68,7 @@ class Recording:
         self.vignette3 = np.ascontiguousarray(np.broadcast_to(self.vignette, (H, W, 3)))
         self.wb3 = np.ascontiguousarray(np.broadcast_to(self.wb, (H, W, 3)))
         self.flicker = self._flicker()
+        self.gust = gust_series(spec["snow"]["gusts"], int(spec["snow"]["seed"]), self.n_frames, 1.0 / self.fps)
         self.optics = dict(spec["optics"])
         self.optics["psf_px"] = spec["optics"]["psf_mrad"] * 1e-3 * self.intr.fx
         self.detail = NoiseBank(int(spec["scene"]["seed"]) + 7919)

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .gusts import density_cap, patch_values
 from .noise import gaussian_field
 
 # Stamp sizes (pixels, odd): each particle is drawn in the smallest that holds its footprint.
@@ -73,12 +74,15 @@ class Particles:
         edges = [dmin] + [e * 1e-3 for e in p["class_edges_mm"] if dmin < e * 1e-3 < dmax] + [dmax]
         boxes = list(p["box_m"])[: len(edges) - 1]
         boxes += [boxes[-1]] * (len(edges) - 1 - len(boxes))
+        # Made denser than the mean by the gusts' cap; at each instant only those whose
+        # presence threshold lies below the gust factor are in the water (see gusts.py).
+        self.cap = density_cap(p["gusts"])
         pos, diam, size = [], [], []
         self._classes = []  # (first, end, cube side) of each size class: contiguous in the arrays
         first = 0
         for lo, hi, L in zip(edges[:-1], edges[1:], boxes):
             frac = power_law_cdf(hi, dmin, dmax, slope) - power_law_cdf(lo, dmin, dmax, slope)
-            n = int(self.rng.poisson(p["density_per_m3"] * frac * L ** 3))
+            n = int(self.rng.poisson(p["density_per_m3"] * self.cap * frac * L ** 3))
             c = self.box_centre(centre, forward, L)
             pos.append(c[:, None] + self.rng.uniform(-L / 2, L / 2, (3, n)))
             diam.append(sample_diameters(self.rng, n, lo, hi, slope))
@@ -94,6 +98,13 @@ class Particles:
         self.tau = float(p["turbulence_tau_s"])
         self.vel = self.sigma * self.rng.standard_normal((3, n), dtype=np.float32)   # stationary OU start
         self.drift = np.asarray(p["current_mps"], np.float64) + np.array([0, 0, -p["sink_mps"]])
+        # Own streams, so that steady snow (no gusts) keeps the particles' other draws.
+        g_rng = np.random.default_rng(np.random.SeedSequence([int(p["seed"]), 0x6A5]))
+        self.presence = (g_rng.uniform(size=n) * self.cap) / patch_values(p["gusts"], int(p["seed"]), self.pos)
+
+    def present(self, factor: float) -> np.ndarray:
+        """Which particles are in the water (n,) bool when the gust factor is ``factor``."""
+        return self.presence < factor
 
     @staticmethod
     def box_centre(centre, forward, L):

@@ -26,7 +26,8 @@ def snow_layer(rec, k: int, particles: Particles, depth: np.ndarray, L_bg: np.nd
     # Generous frustum cull (big blurred discs reach in from outside the frame).
     lim_x = np.float32((intr.width / 2 + 300) / intr.fx)
     lim_y = np.float32((intr.height / 2 + 300) / intr.fy)
-    keep = (z > near) & (z < np.float32(rec.max_range)) & (np.abs(x) < lim_x * z) & (np.abs(y) < lim_y * z)
+    keep = particles.present(rec.gust[k])  # this frame's gust: which particles are in the water
+    keep &= (z > near) & (z < np.float32(rec.max_range)) & (np.abs(x) < lim_x * z) & (np.abs(y) < lim_y * z)
     idx = np.flatnonzero(keep)
     v = particles.velocity(idx) * (tau / 2)
     Xi = X[:, idx]
