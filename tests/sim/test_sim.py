@@ -310,6 +310,53 @@ def test_splat_matches_the_slow_reference():
     assert np.allclose(kmax, kr, rtol=1e-4, atol=1e-7)
 
 
+def test_elongated_particles_keep_their_area_and_stretch_along_their_axis():
+    H, W = 80, 80
+    depth = np.zeros((H, W), np.float32)
+    a = b = np.array([[40.0, 40.0]])
+    ang = np.deg2rad(30)
+    moments = []
+    for stretch in (1.0, 3.0):
+        shape = np.array([[stretch, np.cos(ang), np.sin(ang), 0, 0, 0, 0]])
+        S, A, _ = splat(a, b, np.array([3.0]), np.array([20.0]), np.ones((1, 3)), np.array([1.0]), depth, shape=shape)
+        assert abs(A.sum() - 20.0) < 1e-3  # the alpha integrates to the (opacity x) projected area
+        yy, xx = np.mgrid[:H, :W]
+        u = (xx - 40) * np.cos(ang) + (yy - 40) * np.sin(ang)
+        v = -(xx - 40) * np.sin(ang) + (yy - 40) * np.cos(ang)
+        moments.append(((A * u * u).sum() / A.sum(), (A * v * v).sum() / A.sum()))
+    (u1, v1), (u3, v3) = moments
+    assert abs(u1 / v1 - 1) < 0.02
+    assert 6 < u3 / v3 < 10 and abs(v3 - v1) < 0.1 * v1  # ~stretch^2 along the axis, same across
+    # lumps break the ellipse's symmetry (the 3rd harmonic: not point-symmetric)
+    shape = np.array([[1.0, 1.0, 0.0, 0.0, 0.0, 0.3, 0.0]])
+    _, A, _ = splat(a, b, np.array([6.0]), np.array([20.0]), np.ones((1, 3)), np.array([1.0]), depth, shape=shape)
+    assert np.abs(A - A[::-1, ::-1]).max() > 0.05 * A.max()
+
+
+def test_streaks_grow_with_relative_speed_and_exposure():
+    from marinesnow.sim.snow import Particles
+    from marinesnow.sim.snowlayer import snow_layer
+
+    def streaks(**over):
+        spec = {"width": 160, "height": 90, "duration_s": 0.2, "max_range_m": 5.0, "start_x_m": 34, **over}
+        spec["snow"] = {"density_per_m3": 300, "current_mps": [0.0, 0.0, 0.0], "turbulence_mps": 0.005,
+                        "gusts": {"log_std": 0, "patchiness": 0}}
+        rec = Recording(resolve_spec(spec))
+        parts = Particles(rec.spec["snow"], rec.poses[0][1], rec.poses[0][0][:, 2])
+        L, depth = rec.background(*rec.poses[1])
+        parts.advance(1 / rec.fps)
+        _, _, tab = snow_layer(rec, 1, parts, depth, L)
+        near = tab["z"] < 2.0
+        return float(np.median(tab["streak"][near] / tab["z"][near] ** -1))  # px per (1/m)
+
+    base = streaks(exposure_s=0.02)
+    assert 1.7 < streaks(exposure_s=0.04) / base < 2.3  # twice the exposure, twice the streak
+    fast = streaks(exposure_s=0.02, camera={"speed_mps": 0.66})
+    assert 1.6 < fast / base < 2.4  # twice the survey speed
+    still = streaks(exposure_s=0.02, path="hover", camera={"jitter_px": 0.0})
+    assert still < 0.2 * base  # a hovering camera: only the particles' own slow drift
+
+
 def test_gaussian_field_is_standard_normal_and_reproducible():
     q = normal_table()
     assert q.dtype == np.float32 and np.all(np.diff(q) > 0)

@@ -283,6 +283,18 @@ properties:
                 near_m: {type: number, minimum: 0, description: "no particle closer than this (the port)"}
                 visible_threshold: {type: number, minimum: 0, description: "display contrast (0-1) from which a particle counts as visible in snow.npz (default 0.012)"}
                 rim: {type: number, minimum: 0, description: "bokeh rim brightening of defocused discs"}
+                shape:
+                  type: object
+                  additionalProperties: false
+                  description: >-
+                    outlines and translucency: each particle an ellipse of its own aspect and
+                    orientation with an irregular (lumpy) edge, rounded by defocus; a few fibres
+                  properties:
+                    aspect_sigma: {type: number, minimum: 0, description: "flocs' length/width = exp(|N(0, sigma)|) (default 0.35)"}
+                    fibre_fraction: {type: number, minimum: 0, maximum: 1, description: "fraction of fibres and chains (default 0.06)"}
+                    fibre_aspect: {type: number, minimum: 1, description: "fibres' largest length/width (default 6)"}
+                    lumpiness: {type: number, minimum: 0, description: "irregularity of the outline (default 0.25)"}
+                    opacity_min: {type: number, minimum: 0, maximum: 1, description: "opacity uniform in [opacity_min, 1] (default 0.4)"}
                 gusts:
                   type: object
                   additionalProperties: false

@@ -92,6 +92,13 @@ DEFAULTS: dict = {
         "near_m": 0.08,                  # nothing closer (the port)
         "visible_threshold": 0.012,      # display contrast (0-1) from which a particle counts as visible
         "rim": 0.15,                     # bokeh rim brightening of defocused discs
+        "shape": {                       # outlines and translucency of the particles
+            "aspect_sigma": 0.35,        # flocs: length/width = exp(|N(0, sigma)|)
+            "fibre_fraction": 0.06,      # a few fibres and chains ...
+            "fibre_aspect": 6.0,         # ... up to this many times longer than wide
+            "lumpiness": 0.25,           # irregular outline (2nd and 3rd harmonics of the edge)
+            "opacity_min": 0.4,          # translucency: opacity uniform in [opacity_min, 1]
+        },
         "gusts": {                       # density changing over seconds (0, 0: steady snow)
             "log_std": 0.35,             # log-normal spread of the density over time
             "tau_s": 3.0,                # correlation time of the gusts

@@ -46,6 +46,22 @@ def power_law_cdf(d, dmin, dmax, slope):
     return (d ** (1 - slope) - a) / (b - a)
 
 
+def particle_shapes(sh: dict, seed: int, n: int) -> dict:
+    """Per-particle shape and translucency (own random stream): ``aspect`` (n,) >= 1 (length
+    over width of the outline; flocs log-normal, a fraction of fibres ``fibre_aspect``-long),
+    ``angle`` (n,) its orientation in the image (rad), ``lumps`` (n, 4) the 2nd- and 3rd-harmonic
+    coefficients (cos, sin) of an irregular outline, ``opacity`` (n,) in [opacity_min, 1]."""
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x54A9E]))
+    aspect = np.exp(np.abs(rng.standard_normal(n)) * float(sh["aspect_sigma"]))
+    fibre = rng.uniform(size=n) < float(sh["fibre_fraction"])
+    aspect[fibre] = rng.uniform(min(3.0, float(sh["fibre_aspect"])), float(sh["fibre_aspect"]), int(fibre.sum()))
+    angle = rng.uniform(0, np.pi, n)
+    lumps = np.clip(rng.normal(0, 0.5 * float(sh["lumpiness"]), (n, 4)), -0.3, 0.3)
+    lumps[fibre] *= 0.3  # fibres are straight-ish
+    opacity = rng.uniform(float(sh["opacity_min"]), 1.0, n)
+    return {"aspect": aspect, "angle": angle, "lumps": lumps, "opacity": opacity}
+
+
 def to_camera(X, c, R) -> tuple:
     """World points ``X`` = (x, y, z) arrays -> camera-frame (x, y, z) float32 arrays, for the
     camera-to-world pose ``(R, c)``. Written out: a BLAS call for a 3x3 product costs more
@@ -102,6 +118,8 @@ class Particles:
         g_rng = np.random.default_rng(np.random.SeedSequence([int(p["seed"]), 0x6A5]))
         self.presence = (g_rng.uniform(size=n) * self.cap) / patch_values(p["gusts"], int(p["seed"]), self.pos)
 
+        self.shape = particle_shapes(p["shape"], int(p["seed"]), n)
+
     def present(self, factor: float) -> np.ndarray:
         """Which particles are in the water (n,) bool when the gust factor is ``factor``."""
         return self.presence < factor
@@ -153,8 +171,13 @@ def footprint_radius(diam, z, fx, optics):
 
 
 def splat(a: np.ndarray, b: np.ndarray, radius: np.ndarray, area: np.ndarray, radiance: np.ndarray,
-          z: np.ndarray, depth: np.ndarray, rim: float = 0.25):
+          z: np.ndarray, depth: np.ndarray, rim: float = 0.25, shape: np.ndarray | None = None):
     """Draw particles as soft discs swept from ``a`` to ``b`` (pixel coords, (n, 2) as (u, v)).
+
+    ``shape`` (n, 7) float (optional): ``stretch, cos, sin, c2, s2, c3, s3``: the outline is an
+    ellipse ``stretch`` times longer along the image direction ``(cos, sin)`` than across
+    (``radius`` is then its minor semi-axis), its edge modulated by the 2nd and 3rd angular
+    harmonics (coefficients ``c2, s2, c3, s3``; an irregular floc); swept along the motion.
 
     ``radius`` (n,) px; ``area`` (n,) projected area in px^2 (the integral of its alpha);
     ``radiance`` (n, 3) the particle's radiance; ``z`` (n,) its depth; ``depth`` (H, W) the
@@ -178,17 +201,31 @@ def splat(a: np.ndarray, b: np.ndarray, radius: np.ndarray, area: np.ndarray, ra
     soft = np.float32(0.6) + np.float32(0.45) * radius  # defocused discs have soft edges
     # The kernel is zero beyond radius + soft/2 from the motion segment; one pixel of margin
     # for the stamp's integer centre.
-    extent = radius + 0.5 * soft + 0.5 * length + 1.0
+    if shape is not None:
+        shape = np.asarray(shape, np.float32)
+        reach = radius * shape[:, 0] * (1 + np.abs(shape[:, 3:]).sum(1))
+    else:
+        reach = radius
+    extent = reach + 0.5 * soft + 0.5 * length + 1.0
     mid = 0.5 * (a + b)
     size = 2 * np.ceil(extent) + 1
     bucket = np.searchsorted(np.asarray(STAMPS), size)
+    # Round, smooth outlines (most: small or blurred) skip the shape arithmetic: their own
+    # buckets, after the shaped ones' (key = stamp + stamps * round).
+    ns = len(STAMPS) + 1
+    if shape is not None:
+        plain = (shape[:, 0] <= 1.0) & ~np.any(shape[:, 3:] != 0, axis=1)
+        bucket = bucket + ns * plain
+    else:
+        bucket = bucket + ns
     far = np.where(depth > 0, depth, np.inf).astype(np.float32).ravel()
     z = np.asarray(z, np.float32)
     area = np.asarray(area, np.float32)
     rimf = np.float32(rim)
     idx_all, w_all, a_all = [], [], []
-    for bi in np.unique(bucket):
-        sel = np.flatnonzero(bucket == bi)
+    for key in np.unique(bucket):
+        sel = np.flatnonzero(bucket == key)
+        shaped, bi = key < ns, key % ns
         if bi >= len(STAMPS):
             continue  # larger than the largest stamp: fills the frame; not drawn
         s = STAMPS[bi]
@@ -201,11 +238,26 @@ def splat(a: np.ndarray, b: np.ndarray, radius: np.ndarray, area: np.ndarray, ra
         qx = (px - a[sel, 0, None, None]).astype(np.float32)
         qy = (py - a[sel, 1, None, None]).astype(np.float32)
         sx, sy = seg[sel, 0, None, None], seg[sel, 1, None, None]
+        if shaped:
+            # Into the outline's frame, its long axis compressed to the short one: there the
+            # ellipse is a disc and the motion still a segment (an affine map keeps both).
+            st, ce, se = (shape[sel, i, None, None] for i in range(3))
+            qx, qy = (qx * ce + qy * se) / st, qy * ce - qx * se
+            sx, sy = (sx * ce + sy * se) / st, sy * ce - sx * se
         ll = np.maximum(sx * sx + sy * sy, np.float32(1e-12))
         tt = np.clip((qx * sx + qy * sy) / ll, 0.0, 1.0)
         dx, dy = qx - tt * sx, qy - tt * sy
         dist = np.sqrt(dx * dx + dy * dy)
         R = radius[sel, None, None]
+        if shaped:
+            # Irregular outline: cos/sin of 2 and 3 times the angle around the nearest point of
+            # the motion segment, from the offset alone (no arctan).
+            inv = 1 / np.maximum(dist, np.float32(1e-6))
+            ux, uy = dx * inv, dy * inv
+            c2, s2 = ux * ux - uy * uy, 2 * ux * uy
+            c3, s3 = ux * c2 - uy * s2, uy * c2 + ux * s2
+            lm = [shape[sel, i, None, None] for i in range(3, 7)]
+            R = R * (1 + lm[0] * c2 + lm[1] * s2 + lm[2] * c3 + lm[3] * s3)
         k = np.clip((R - dist) / soft[sel, None, None] + np.float32(0.5), 0.0, 1.0)
         # Spherical aberration of a defocused lens: the disc's rim is a little brighter.
         if R.size and float(R.max()) > 2.0:

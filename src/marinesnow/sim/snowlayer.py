@@ -41,18 +41,28 @@ def snow_layer(rec, k: int, particles: Particles, depth: np.ndarray, L_bg: np.nd
     b = np.stack([intr.fx * P1[:, 0] / z1 + intr.cx, intr.fy * P1[:, 1] / z1 + intr.cy], 1)
     diam = particles.diam[idx]
     radius, r_g = footprint_radius(diam, z, intr.fx, rec.optics)
+    # The outline: an ellipse of the particle's aspect (same area), blurred by the defocus and
+    # the lens; ``radius`` stays the equivalent (geometric-mean) radius, ``minor`` and
+    # ``stretch`` give the splat its shape. Blur rounds the outline and smooths its lumps.
+    sh = particles.shape
+    asp = sh["aspect"][idx]
+    blur2 = np.maximum(radius ** 2 - r_g ** 2, 0)
+    r_min = np.sqrt(r_g ** 2 / asp + blur2)
+    r_maj = np.sqrt(r_g ** 2 * asp + blur2)
+    radius = np.sqrt(r_min * r_maj)
     ext = radius + 2 + 0.5 * np.hypot(*(b - a).T)
     mid = 0.5 * (a + b)
     on = (mid[:, 0] + ext > 0) & (mid[:, 0] - ext < intr.width) & (mid[:, 1] + ext > 0) & (mid[:, 1] - ext < intr.height)
     sel = np.flatnonzero(on)
     a, b, radius, r_g, z, Pm, diam = a[sel], b[sel], radius[sel], r_g[sel], z[sel], Pm[sel], diam[sel]
+    r_min, r_maj, pid = r_min[sel], r_maj[sel], idx[sel]
     E = rec.water.irradiance(Pm.astype(np.float32)).astype(np.float64)
     # (Per channel and with full-shape operands: numpy broadcasts short axes slowly.)
     alb, dist = particles.albedo[idx[sel]], np.linalg.norm(Pm, axis=1)
     rad = np.empty(E.shape)
     for ch in range(3):
         rad[:, ch] = alb * E[:, ch] / np.pi * np.exp(-np.float64(rec.water.c[ch]) * dist)
-    area = np.pi * r_g ** 2
+    area = np.pi * r_g ** 2 * sh["opacity"][pid]  # translucent flocs occlude (and scatter) less
     # Leave out particles that change no pixel by a quarter of a grey level (most of the
     # tiny, distant ones) and small ones behind the scene.
     W, H = intr.width, intr.height
@@ -68,11 +78,21 @@ def snow_layer(rec, k: int, particles: Particles, depth: np.ndarray, L_bg: np.nd
     dc = depth[cv, cu]
     hidden = (dc > 0) & (z > dc + 0.05) & (radius < 8)
     strong = (delta > 0.25 / 255) & ~hidden
-    a, b, radius, r_g, z, Pm, diam, rad, area = (x[strong] for x in (a, b, radius, r_g, z, Pm, diam, rad, area))
+    a, b, radius, r_g, z, Pm, diam, rad, area, r_min, r_maj, pid = (
+        x[strong] for x in (a, b, radius, r_g, z, Pm, diam, rad, area, r_min, r_maj, pid))
     sel = sel[strong]
-    S, A, kmax = splat(a, b, radius, area, rad, z, depth, rim=float(rec.spec["snow"]["rim"]))
+    ang = sh["angle"][pid]
+    # Shapes only where they show: lumps where the outline is resolved (not blurred, not
+    # sub-pixel), stretch where it changes the footprint by a tenth of a pixel.
+    sharp = np.clip((r_g / radius) * (r_g - 0.7), 0, 1)[:, None]
+    lumps = sh["lumps"][pid] * sharp
+    lumps[np.abs(lumps).max(1) < 0.02] = 0
+    stretch = r_maj / r_min
+    stretch[(r_maj - r_min) < 0.1] = 1.0
+    shape = np.concatenate([stretch[:, None], np.cos(ang)[:, None], np.sin(ang)[:, None], lumps], 1)
+    S, A, kmax = splat(a, b, r_min, area, rad, z, depth, rim=float(rec.spec["snow"]["rim"]), shape=shape)
     table = {"mid": mid[strong], "z": z, "radius": radius, "diam": diam, "radiance": rad,
-             "kmax": kmax, "area": area}
+             "kmax": kmax, "area": area, "streak": np.hypot(*(b - a).T), "stretch": stretch}
     return S, A, table
 
 
