@@ -357,6 +357,35 @@ def test_streaks_grow_with_relative_speed_and_exposure():
     assert still < 0.2 * base  # a hovering camera: only the particles' own slow drift
 
 
+def test_backscatter_cone_brightens_with_snow_density_and_falls_with_range():
+    spec = {"width": 160, "height": 90, "duration_s": 0.1, "max_range_m": 5.0, "start_x_m": 34,
+            "snow": {"gusts": {"log_std": 0, "patchiness": 0}}}
+    rec = Recording(resolve_spec(spec))
+    open_water = np.zeros((90, 160), np.float32)
+    h1, h2 = rec.water.haze(open_water, 0.02), rec.water.haze(open_water, 0.04)
+    assert h1.min() >= 0 and np.allclose(h2, 2 * h1, rtol=1e-5)  # linear in the density
+    # the cone: brightest where the beams are (lower half, lamps tilted down) and dark far off axis
+    g = h1[..., 1]
+    assert g.max() > 3 * np.percentile(g, 5)
+    # along a ray, the light scattered per metre falls with range (1/d^2 and attenuation) ...
+    s, cum, _, _ = rec.water.backscatter_table(beta=np.ones(3), ambient=False)
+    centre = cum[:, cum.shape[1] // 2, cum.shape[2] // 2, 1]
+    per_m = np.diff(centre) / np.diff(s)
+    far = s[1:] > 1.0
+    assert np.all(np.diff(per_m[far]) < 0) and per_m[far][-1] < 0.05 * per_m[far][0]
+    # ... so a near wall shows less veil than open water, which shows the whole beam
+    wall = np.full((90, 160), 0.5, np.float32)
+    assert rec.water.haze(wall, 0.02)[..., 1].mean() < 0.7 * g.mean()
+    # in the rendered frames (both: the haze is turbidity, part of the clean twin's water too)
+    frs = [next(Recording(resolve_spec(dict(spec, snow={"density_per_m3": dens, "gusts": {"log_std": 0, "patchiness": 0}}))
+                                ).frames(0, 1)) for dens in (200, 800)]
+    free = (frs[0].alpha < 1e-3) & (frs[1].alpha < 1e-3)
+    lo, hi = [fr.clean[free].astype(float).mean() for fr in frs]
+    none = next(Recording(resolve_spec(dict(spec, snow={"haze_m2": 0.0, "gusts": {"log_std": 0, "patchiness": 0}}))
+                          ).frames(0, 1)).clean[free].astype(float).mean()
+    assert hi - none > 2.5 * (lo - none) > 0
+
+
 def test_gaussian_field_is_standard_normal_and_reproducible():
     q = normal_table()
     assert q.dtype == np.float32 and np.all(np.diff(q) > 0)
@@ -462,7 +491,7 @@ def test_depth_agrees_with_the_geometry(survey_frame):
 
 def test_poses_agree_with_the_rendered_motion():
     """Relative rotation from SIFT matches + essential matrix vs the ground-truth poses."""
-    spec = resolve_spec({"duration_s": 1.1, "start_x_m": 6.0, "max_range_m": 7.0, "snow": {"density_per_m3": 20},
+    spec = resolve_spec({"duration_s": 1.1, "start_x_m": 6.0, "max_range_m": 7.0, "snow": {"density_per_m3": 20, "haze_m2": 0.0},
                          "path_seed": 2, "camera": {"wander": {"yaw_deg": 10.0, "pitch_deg": 5.0}}})
     rec = Recording(spec)
     a, b = 0, 10

@@ -283,6 +283,13 @@ properties:
                 near_m: {type: number, minimum: 0, description: "no particle closer than this (the port)"}
                 visible_threshold: {type: number, minimum: 0, description: "display contrast (0-1) from which a particle counts as visible in snow.npz (default 0.012)"}
                 rim: {type: number, minimum: 0, description: "bokeh rim brightening of defocused discs"}
+                haze_m2:
+                  type: number
+                  minimum: 0
+                  description: >-
+                    the snow's fine, unresolved material: scattering coefficient (1/m) it adds per
+                    particle per cubic metre, so the lamps' backscatter cone brightens with the
+                    density and its gusts; in the clean twin too (it is turbidity, not removable particles) (default 4e-5: 0.024/m at 600/m^3)
                 shape:
                   type: object
                   additionalProperties: false
@@ -303,6 +310,7 @@ properties:
                     one in space (patches that drift with the water), both of mean 1, so
                     density_per_m3 stays the mean; log_std 0 and patchiness 0 give steady snow
                   properties:
+                    seed: {type: integer, minimum: 0, description: "the gusts' own seed, so that snow.seed changes the particles alone, not the haze of the clean twin (default 0)"}
                     log_std: {type: number, minimum: 0, description: "spread of log density over time (default 0.35; 0.5 moves the count ~3x over 20 s)"}
                     tau_s: {type: number, exclusiveMinimum: 0, description: "correlation time of the gusts (default 3)"}
                     patchiness: {type: number, minimum: 0, description: "spread of log density in space (default 0.25)"}

@@ -92,6 +92,7 @@ DEFAULTS: dict = {
         "near_m": 0.08,                  # nothing closer (the port)
         "visible_threshold": 0.012,      # display contrast (0-1) from which a particle counts as visible
         "rim": 0.15,                     # bokeh rim brightening of defocused discs
+        "haze_m2": 4e-5,                 # scattering (1/m) of the snow's unresolved fine material per particle/m^3
         "shape": {                       # outlines and translucency of the particles
             "aspect_sigma": 0.35,        # flocs: length/width = exp(|N(0, sigma)|)
             "fibre_fraction": 0.06,      # a few fibres and chains ...
@@ -100,6 +101,7 @@ DEFAULTS: dict = {
             "opacity_min": 0.4,          # translucency: opacity uniform in [opacity_min, 1]
         },
         "gusts": {                       # density changing over seconds (0, 0: steady snow)
+            "seed": 0,                   # the gusts' own seed (the weather; snow.seed draws the particles)
             "log_std": 0.35,             # log-normal spread of the density over time
             "tau_s": 3.0,                # correlation time of the gusts
             "patchiness": 0.25,          # log-normal spread of the density in space ...

@@ -68,7 +68,7 @@ class Recording:
         self.vignette3 = np.ascontiguousarray(np.broadcast_to(self.vignette, (H, W, 3)))
         self.wb3 = np.ascontiguousarray(np.broadcast_to(self.wb, (H, W, 3)))
         self.flicker = self._flicker()
-        self.gust = gust_series(spec["snow"]["gusts"], int(spec["snow"]["seed"]), self.n_frames, 1.0 / self.fps)
+        self.gust = gust_series(spec["snow"]["gusts"], int(spec["snow"]["gusts"]["seed"]), self.n_frames, 1.0 / self.fps)
         self.optics = dict(spec["optics"])
         self.optics["psf_px"] = spec["optics"]["psf_mrad"] * 1e-3 * self.intr.fx
         self.detail = NoiseBank(int(spec["scene"]["seed"]) + 7919)
@@ -111,6 +111,17 @@ class Recording:
             x[i] = v
             v = a * v + np.sqrt(1 - a * a) * rng.standard_normal()
         return (1 + s["flicker"] * x).astype(np.float32)
+
+    def _haze(self, depth: np.ndarray, k: int):
+        """The snow's haze in frame ``k`` (H, W, 3), or None: the lamps' cone in the fine
+        material that comes with the particles, so it follows the density (and its gusts).
+        It is part of the water in both frames: the clean twin is the scene without the
+        particles one could remove, not without the turbidity they come with."""
+        sn = self.spec["snow"]
+        beta = float(sn["haze_m2"]) * float(sn["density_per_m3"]) * float(self.gust[k])
+        if beta <= 0:
+            return None
+        return self.water.haze(depth, beta)
 
     # ------------------------------------------------------------------ background
     def background(self, R: np.ndarray, c: np.ndarray):
@@ -331,6 +342,9 @@ class Recording:
                 continue
             R, c = self.poses[k]
             L_bg, depth = self.background(R, c)
+            haze = self._haze(depth, k)
+            if haze is not None:  # in both frames: the water the particles float in
+                L_bg = L_bg + haze
             S, A, tab = snow_layer(self, k, particles, depth, L_bg)
             rng = np.random.default_rng(np.random.SeedSequence([int(self.spec["sensor"]["seed"]), 0xA015E, k]))
             z = gaussian_field(rng, (H, W, 3))

@@ -44,6 +44,7 @@ class Water:
         self.colour = np.asarray(lamps["colour"], np.float32)
         self.sensor = sensor
         self._bs_table = None
+        self._haze_table = None
 
     # ------------------------------------------------------------------ lamps
     def beam(self, cos_angle: np.ndarray) -> np.ndarray:
@@ -101,13 +102,16 @@ class Water:
         g = self.g
         return (1 - g * g) / (4 * np.pi * (1 + g * g - 2 * g * cos_theta) ** 1.5)
 
-    def backscatter_table(self, factor: int = 8, samples: int = 56):
+    def backscatter_table(self, factor: int = 8, samples: int = 56, beta=None, ambient=True):
         """Cumulative backscatter along camera rays, ``(K, h, w, 3)`` at ranges ``ranges`` (K,).
 
         Computed on a grid of every ``factor``-th pixel; radiance units as the surface term.
+        ``beta`` (3,): the scattering coefficient (default: the water's, cached);
+        ``ambient``: add the residual daylight.
         """
-        if self._bs_table is not None:
+        if beta is None and self._bs_table is not None:
             return self._bs_table
+        beta_v = self.beta if beta is None else np.asarray(beta, np.float64)
         d = self.intr.rays(factor, factor // 2).astype(np.float64)
         norm = np.linalg.norm(d, axis=-1, keepdims=True)
         dh = d / norm                                   # unit ray directions
@@ -122,19 +126,23 @@ class Water:
                 inc = P - self.pos[k]
                 inc /= np.linalg.norm(inc, axis=-1, keepdims=True)
                 ph += self._phase(np.einsum("...i,...i->...", inc, -dh)) / 2
-            integrand[i] = self.beta * E * ph[..., None] * np.exp(-self.c * si)
+            integrand[i] = beta_v * E * ph[..., None] * np.exp(-self.c * si)
         cum = np.zeros_like(integrand)
         cum[1:] = np.cumsum(0.5 * (integrand[1:] + integrand[:-1]) * np.diff(s)[:, None, None, None], axis=0)
-        # Residual daylight: the veil of open water, saturating with range.
-        cum += self.ambient * (1 - np.exp(-self.c * s[:, None, None, None]))
+        if ambient:
+            # Residual daylight: the veil of open water, saturating with range.
+            cum += self.ambient * (1 - np.exp(-self.c * s[:, None, None, None]))
         # Light scattered between the camera and the first sample is negligible (lamps sit beside it).
-        self._bs_table = (s.astype(np.float32), cum.astype(np.float32), norm[..., 0].astype(np.float32), factor)
-        return self._bs_table
+        table = (s.astype(np.float32), cum.astype(np.float32), norm[..., 0].astype(np.float32), factor)
+        if beta is None:
+            self._bs_table = table
+        return table
 
-    def backscatter(self, depth: np.ndarray) -> np.ndarray:
+    def backscatter(self, depth: np.ndarray, table=None) -> np.ndarray:
         """Water veil radiance (H, W, 3) (lamp backscatter plus residual daylight) in front of
-        a full-resolution z-depth map (0 = open water)."""
-        s, cum, norm, f = self.backscatter_table()
+        a full-resolution z-depth map (0 = open water); ``table``: another
+        :meth:`backscatter_table` (default the water's)."""
+        s, cum, norm, f = self.backscatter_table() if table is None else table
         h, w = cum.shape[1:3]
         H, W = depth.shape
         dl = depth[f // 2::f, f // 2::f][:h, :w]
@@ -148,6 +156,14 @@ class Water:
         hi = cum[k + 1, ii, jj]
         b = lo + a * (hi - lo)
         return cv2.resize(b, (W, H), interpolation=cv2.INTER_LINEAR)
+
+    def haze(self, depth: np.ndarray, beta: float) -> np.ndarray:
+        """The lamps' cone lit in the snow's fine, unresolved material (H, W, 3): the
+        backscatter of a spectrally flat scattering coefficient ``beta`` (1/m) in front of
+        ``depth`` (linear in ``beta``: one table at 1/m, scaled)."""
+        if self._haze_table is None:
+            self._haze_table = self.backscatter_table(beta=np.ones(3), ambient=False)
+        return self.backscatter(depth, self._haze_table) * np.float32(beta)
 
     # ------------------------------------------------------------------ camera
     def vignette(self) -> np.ndarray:
