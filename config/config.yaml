@@ -14,13 +14,31 @@ seed: 0
 simulate:
   out_dir: resources/demo
   recordings:
-    survey_lowsnow:          # clean reference footage: a long survey along the pipeline, little snow
-      path: survey
-      duration_s: 45         # exactly what clean_clips survey_a/b/c cut (0-45 s): no unused frames
+    survey_lowsnow:          # clean reference footage (three scenes, three waters): a survey along
+      path: survey           #   the pipeline, little snow; coastal green water over sand
+      duration_s: 15         # exactly what clean_clips survey_a cuts (0-15 s): no unused frames
       start_x_m: 0
       path_seed: 1
       depth_every: 50
       snow: {density_per_m3: 40, seed: 11}
+    survey_oceanic:          # ... clear blue oceanic water over rock, another scene (survey_b)
+      path: survey
+      duration_s: 15
+      start_x_m: 0
+      path_seed: 4
+      depth_every: 50
+      scene: {seed: 1, seabed: rock}
+      water: {type: oceanic}
+      snow: {density_per_m3: 40, seed: 16, gusts: {seed: 1}}
+    survey_turbid:           # ... brown turbid water over mud, a third scene (survey_c)
+      path: survey
+      duration_s: 15
+      start_x_m: 0
+      path_seed: 5
+      depth_every: 50
+      scene: {seed: 2, seabed: mud}
+      water: {type: turbid}
+      snow: {density_per_m3: 40, seed: 17, gusts: {seed: 2}}
     hover_heavysnow:         # the snow-mask source: static camera, heavy snow drifting in a current
       path: hover
       duration_s: 20         # exactly what snow_clips hover_a cuts (0-20 s)
@@ -56,6 +74,8 @@ simulate:
 # id -> a video file (MP4/MOV/MKV...) or a folder of frames (sorted by name) with its fps.
 recordings:
   survey_lowsnow: {path: resources/demo/survey_lowsnow/video.mkv}
+  survey_oceanic: {path: resources/demo/survey_oceanic/video.mkv}
+  survey_turbid: {path: resources/demo/survey_turbid/video.mkv}
   hover_heavysnow: {path: resources/demo/hover_heavysnow/video.mkv}
   eval_heavy: {path: resources/demo/eval_heavy/video.mkv}
   eval_light: {path: resources/demo/eval_light/video.mkv}
@@ -65,8 +85,8 @@ recordings:
 # Times are HH:MM:SS.mmm or seconds; a clip holds the frames with start <= t < end.
 clean_clips:       # minimal-snow reference footage: the pseudo ground truth
   survey_a: {recording: survey_lowsnow, start: "00:00:00.000", end: "00:00:15.000"}
-  survey_b: {recording: survey_lowsnow, start: "00:00:15.000", end: "00:00:30.000"}
-  survey_c: {recording: survey_lowsnow, start: "00:00:30.000", end: "00:00:45.000"}
+  survey_b: {recording: survey_oceanic, start: "00:00:00.000", end: "00:00:15.000"}
+  survey_c: {recording: survey_turbid, start: "00:00:00.000", end: "00:00:15.000"}
 
 snow_clips:        # snowy footage with a static background: the source of the snow masks
   hover_a: {recording: hover_heavysnow, start: 0, end: 20, patches: auto}

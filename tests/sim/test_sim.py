@@ -386,6 +386,26 @@ def test_backscatter_cone_brightens_with_snow_density_and_falls_with_range():
     assert hi - none > 2.5 * (lo - none) > 0
 
 
+def test_waters_and_seabeds_give_their_own_palettes():
+    # a kind's table gives defaults, the spec's own keys win
+    full = resolve_spec({"water": {"type": "oceanic", "phase_g": 0.7}, "scene": {"seabed": "rock"}})
+    assert full["water"]["attenuation_per_m"] == [0.52, 0.12, 0.08] and full["water"]["phase_g"] == 0.7
+    assert full["scene"]["rocks"]["cobbles_per_m2"] > resolve_spec({})["scene"]["rocks"]["cobbles_per_m2"]
+    assert resolve_spec({"water": {"type": "turbid", "attenuation_per_m": [1, 1, 1]}})["water"]["attenuation_per_m"] == [1, 1, 1]
+    with pytest.raises(UserError, match="water.type"):
+        resolve_spec({"water": {"type": "milky"}})
+
+    def mean_rgb(**over):
+        spec = {"width": 128, "height": 72, "duration_s": 0.1, "start_x_m": 5, "snow": {"density_per_m3": 0}, **over}
+        return next(Recording(resolve_spec(spec)).frames(0, 1)).clean.reshape(-1, 3).astype(float).mean(0)
+
+    coastal, oceanic, turbid = (mean_rgb(water={"type": t}) for t in ("coastal", "oceanic", "turbid"))
+    assert oceanic[2] / oceanic[1] > 1.05 * coastal[2] / coastal[1]  # bluer (clear water: blue goes farthest)
+    assert turbid[0] > turbid[2] and turbid[1] > turbid[2] and coastal[0] < coastal[2]  # brown, not green
+    veg, mud = mean_rgb(scene={"seabed": "vegetation"}), mean_rgb(scene={"seabed": "mud"})
+    assert veg[2] < 0.97 * coastal[2] and mud.sum() < coastal.sum()  # dark weed; silt darker than sand
+
+
 def test_gaussian_field_is_standard_normal_and_reproducible():
     q = normal_table()
     assert q.dtype == np.float32 and np.all(np.diff(q) > 0)
@@ -552,7 +572,12 @@ def test_demo_config_renders_valid_specs():
     recs = cfg["simulate"]["recordings"]
     assert {"survey_lowsnow", "hover_heavysnow", "eval_heavy", "eval_light"} <= set(recs)
     full = {n: resolve_spec(s, n) for n, s in recs.items()}
-    assert full["survey_lowsnow"]["duration_s"] >= 40 and full["hover_heavysnow"]["duration_s"] >= 20
+    assert full["hover_heavysnow"]["duration_s"] >= 20
+    # the clean clips come from at least three scenes with different waters and seabeds, 40 s or more
+    clean = {c["recording"] for c in cfg["clean_clips"].values()}
+    kinds = {(full[r]["scene"]["seed"], full[r]["scene"]["seabed"], full[r]["water"]["type"]) for r in clean}
+    assert len({k[0] for k in kinds}) >= 3 and len({k[1] for k in kinds}) >= 3 and len({k[2] for k in kinds}) >= 3
+    assert sum(full[r]["duration_s"] for r in clean) >= 40
     assert full["hover_heavysnow"]["path"] == "hover"
     for name in ("eval_heavy", "eval_light"):
         e = full[name]

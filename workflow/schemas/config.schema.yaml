@@ -178,6 +178,11 @@ properties:
               description: the seabed, pipeline, cable and jacket (one scene per seed; recordings share it)
               properties:
                 seed: {type: integer, minimum: 0, description: "scene seed (default 0)"}
+                seabed:
+                  enum: [sand, mud, rock, vegetation]
+                  description: >-
+                    the seabed's kind (default sand): its palette and relief, and the defaults of
+                    ripples and rocks (marinesnow.sim.presets.SEABEDS; keys given here win)
                 grid_m: {type: number, exclusiveMinimum: 0, description: "heightfield grid spacing (default 0.02)"}
                 pipeline:
                   type: object
@@ -220,6 +225,11 @@ properties:
               type: object
               additionalProperties: false
               properties:
+                type:
+                  enum: [coastal, oceanic, turbid]
+                  description: >-
+                    the water's kind, the defaults of the keys below (marinesnow.sim.presets.WATERS;
+                    keys given here win): coastal green (default), clear blue oceanic, brown turbid
                 attenuation_per_m: {type: array, items: {type: number}, minItems: 3, maxItems: 3, description: "beam attenuation (R, G, B) per metre, red largest (default [0.6, 0.26, 0.3])"}
                 backscatter_per_m: {type: array, items: {type: number}, minItems: 3, maxItems: 3, description: "scattering coefficient (R, G, B) per metre: the veil (default [0.015, 0.03, 0.03])"}
                 phase_g: {type: number, minimum: 0, exclusiveMaximum: 1, description: "Henyey-Greenstein asymmetry (default 0.8)"}

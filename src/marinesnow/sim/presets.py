@@ -45,6 +45,7 @@ DEFAULTS: dict = {
     },
     "scene": {
         "seed": 0,
+        "seabed": "sand",        # sand | mud | rock | vegetation (SEABEDS: defaults of ripples and rocks)
         "grid_m": 0.02,
         "pipeline": {"radius_m": 0.32, "burial_m": 0.1, "meander_m": 0.5, "meander_period_m": 70.0,
                      "joint_spacing_m": 12.2},
@@ -54,6 +55,7 @@ DEFAULTS: dict = {
         "rocks": {"cobbles_per_m2": 2.0, "boulders_per_100m2": 4.0, "life_per_m2": 1.5},
     },
     "water": {
+        "type": "coastal",                         # coastal | oceanic | turbid (WATERS: defaults of the rest)
         "attenuation_per_m": [0.6, 0.26, 0.3],   # beam attenuation c (R, G, B), 1/m
         "backscatter_per_m": [0.015, 0.03, 0.03],   # volume scattering coefficient b, 1/m
         "phase_g": 0.8,                            # Henyey-Greenstein asymmetry of the water's scattering
@@ -115,7 +117,29 @@ PRESETS: dict = {
     "paper": {"width": 2048, "height": 1080, "fps": 25},
 }
 
-_CHOICES = {"path": ("survey", "hover"), "preset": tuple(PRESETS)}
+# Kinds of water and seabed: the defaults they give (a spec's own keys still win). Waters per
+# channel (R, G, B): clear oceanic water absorbs red and little else (blue cast, long range);
+# coastal water's phytoplankton and dissolved matter take blue too (green cast); turbid water's
+# sediment scatters strongly and takes blue most (brown, short range).
+WATERS: dict = {
+    "coastal": {"attenuation_per_m": [0.6, 0.26, 0.3], "backscatter_per_m": [0.015, 0.03, 0.03],
+                "ambient": [0.0, 0.0015, 0.002]},
+    "oceanic": {"attenuation_per_m": [0.52, 0.12, 0.08], "backscatter_per_m": [0.004, 0.008, 0.011],
+                "ambient": [0.0, 0.0008, 0.0025]},
+    "turbid": {"attenuation_per_m": [0.7, 0.5, 0.75], "backscatter_per_m": [0.022, 0.02, 0.014],
+               "ambient": [0.0012, 0.001, 0.0004]},
+}
+SEABEDS: dict = {
+    "sand": {},
+    "mud": {"ripples": {"height_m": 0.003}, "rocks": {"cobbles_per_m2": 0.3, "boulders_per_100m2": 1.0,
+                                                       "life_per_m2": 0.6}},
+    "rock": {"ripples": {"height_m": 0.0}, "rocks": {"cobbles_per_m2": 9.0, "boulders_per_100m2": 14.0,
+                                                      "life_per_m2": 2.5}},
+    "vegetation": {"ripples": {"height_m": 0.006}, "rocks": {"cobbles_per_m2": 1.0, "life_per_m2": 1.0}},
+}
+
+_CHOICES = {"path": ("survey", "hover"), "preset": tuple(PRESETS), "water.type": tuple(WATERS),
+            "scene.seabed": tuple(SEABEDS)}
 _POSITIVE = {"duration_s", "fps", "width", "height", "max_range_m", "exposure_s", "camera.hfov_deg",
              "camera.altitude_m", "optics.focus_m", "scene.grid_m", "snow.size_min_mm", "snow.size_max_mm",
              "snow.turbulence_tau_s", "sensor.white", "sensor.flicker_tau_s", "snow.gusts.tau_s", "snow.gusts.patch_m",
@@ -162,6 +186,13 @@ def resolve_spec(spec: dict, where: str = "simulate.recordings") -> dict:
     if preset not in PRESETS:
         raise UserError(f"{where}.preset", f"unknown preset {preset!r} (choose {', '.join(PRESETS)})")
     full = _merge(DEFAULTS, PRESETS[preset], "")
+    # the kinds of water and seabed give defaults, below the spec's own keys
+    for section, key, table in (("water", "type", WATERS), ("scene", "seabed", SEABEDS)):
+        given = spec.get(section)
+        kind = given.get(key, full[section][key]) if isinstance(given, dict) else full[section][key]
+        if kind not in table:
+            raise UserError(f"{where}.{section}.{key}", f"must be one of {', '.join(table)}, got {kind!r}")
+        full = _merge(full, {section: table[kind]}, "")
     full = _merge(full, spec, where)
     ref = dict(_walk(DEFAULTS))
     for key, v in _walk(full):

@@ -35,6 +35,8 @@ JOINT = np.array([0.17, 0.15, 0.13], np.float32)
 ANODE = np.array([0.55, 0.55, 0.55], np.float32)
 CABLE = np.array([0.05, 0.05, 0.045], np.float32)
 STEEL = np.array([0.26, 0.20, 0.14], np.float32)
+GRAVEL = np.array([0.30, 0.29, 0.26], np.float32)
+ALGAE = np.array([[0.09, 0.15, 0.05], [0.20, 0.17, 0.06]], np.float32)  # green weed, brown kelp
 
 # Material channels of a tile: albedo R, G, B, detail amplitude, speck weight, and the offset
 # from world y to the texture's v coordinate (arc length round the pipe and the cable, so their
@@ -230,11 +232,25 @@ class Scene:
 
         mat = np.zeros((ny, nx, N_MATERIAL), np.float32)
         colour_var = n.fbm(X, Y, 4.0, 2, first_octave=12)
+        kind = self.p["seabed"]
         mud = 0.6 * _smoothstep(0.3, 1.1, n.fbm(X, Y, 2.5, 3, first_octave=14))[..., None]
-        sand = SAND * (1 + 0.12 * colour_var[..., None]) * (1 - 0.10 * ramp[..., None] * np.sin(phase)[..., None])
+        if kind == "mud":  # mostly silt, a few sandy patches
+            mud = 0.75 + 0.25 * mud / 0.6
+        base = GRAVEL if kind == "rock" else SAND
+        sand = base * (1 + 0.12 * colour_var[..., None]) * (1 - 0.10 * ramp[..., None] * np.sin(phase)[..., None])
         mat[..., :3] = sand * (1 - mud) + MUD * mud
-        mat[..., 3] = 0.42
+        mat[..., 3] = {"mud": 0.3, "rock": 0.6}.get(kind, 0.42)
         mat[..., 4] = 1.0 - 0.7 * mud[..., 0]
+        if kind == "vegetation":
+            # Weed beds: patches of low canopy, green or brown, rougher than the sand.
+            veg = _smoothstep(0.05, 0.5, n.fbm(X, Y, 1.4, 3, first_octave=70))
+            hue = _smoothstep(-0.3, 0.3, n.sample(X, Y, 5.0, 74))[..., None]
+            col = ALGAE[0] * (1 - hue) + ALGAE[1] * hue
+            col = col * (1 + 0.35 * n.fbm(X, Y, 0.08, 2, first_octave=75))[..., None]
+            mat[..., :3] = mat[..., :3] * (1 - veg[..., None]) + col * veg[..., None]
+            mat[..., 3] += 0.4 * veg
+            mat[..., 4] *= 1 - veg
+            h += (0.03 * veg * (1 + 0.5 * n.sample(X, Y, 0.05, 76))).astype(np.float32)
 
         t = _TileBuilder(self, x0, y0, res, X, Y, h, mat)
         t.cable()
