@@ -406,6 +406,27 @@ def test_waters_and_seabeds_give_their_own_palettes():
     assert veg[2] < 0.97 * coastal[2] and mud.sum() < coastal.sum()  # dark weed; silt darker than sand
 
 
+def test_auto_exposure_and_white_balance_drift_in_both_frames():
+    spec = {"width": 64, "height": 36, "duration_s": 30.0, "path": "hover", "start_x_m": 21,
+            "sensor": {"flicker": 0.0, "exposure_drift": 0.05, "wb_drift": 0.02}}
+    rec = Recording(resolve_spec(spec))
+    ev = np.log(rec.flicker)
+    assert abs(ev.std() - 0.05) < 0.005
+    # it hunts: swings back (negative correlation at about the swing's half period), slowly
+    half = int(rec.fps * 2.0)
+    x = ev - ev.mean()
+    assert np.mean(x[half:] * x[:-half]) < 0 < np.mean(x[1:] * x[:-1])
+    assert np.all(rec.wb_drift[:, 1] == 1) and 0.01 < np.log(rec.wb_drift[:, [0, 2]]).std() < 0.03
+    # the clean twin sees it too (the camera, not the snow): a static camera's frames change
+    frames = list(Recording(resolve_spec({**spec, "duration_s": 3.0})).frames(0, 30))
+    m = np.array([f.clean.reshape(-1, 3).astype(float).mean(0) for f in frames])
+    assert m[:, 1].max() - m[:, 1].min() > 1.0
+    steady = list(Recording(resolve_spec({**spec, "duration_s": 3.0, "sensor": {"flicker": 0.0, "exposure_drift": 0.0,
+                                                                              "wb_drift": 0.0}})).frames(0, 30))
+    m0 = np.array([f.clean.reshape(-1, 3).astype(float).mean(0) for f in steady])
+    assert m0[:, 1].max() - m0[:, 1].min() < 0.3
+
+
 def test_gaussian_field_is_standard_normal_and_reproducible():
     q = normal_table()
     assert q.dtype == np.float32 and np.all(np.diff(q) > 0)

@@ -262,6 +262,10 @@ properties:
                 noise_read: {type: number, minimum: 0, description: "noise floor (std), display scale"}
                 flicker: {type: number, minimum: 0, description: "relative std of the lamps' exposure flicker (default 0.008)"}
                 flicker_tau_s: {type: number, exclusiveMinimum: 0}
+                exposure_drift: {type: number, minimum: 0, description: "auto-exposure hunting: relative std of the exposure, a damped swing (default 0.04)"}
+                exposure_drift_tau_s: {type: number, exclusiveMinimum: 0, description: "damping time of the auto-exposure's swings (period twice that) (default 2)"}
+                wb_drift: {type: number, minimum: 0, description: "white balance drift: relative std of the red and blue gains (default 0.015)"}
+                wb_drift_tau_s: {type: number, exclusiveMinimum: 0, description: "correlation time of the white balance drift (default 5)"}
             snow:
               type: object
               additionalProperties: false

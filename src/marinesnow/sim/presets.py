@@ -76,6 +76,10 @@ DEFAULTS: dict = {
         "noise_read": 0.004,             # display-domain noise floor (std)
         "flicker": 0.008,                # relative std of the lamps' exposure flicker
         "flicker_tau_s": 0.6,
+        "exposure_drift": 0.04,          # auto-exposure hunting: relative std of the exposure ...
+        "exposure_drift_tau_s": 2.0,     # ... swinging back over this time
+        "wb_drift": 0.015,               # white balance drift: relative std of the red and blue gains ...
+        "wb_drift_tau_s": 5.0,           # ... correlated over this time
     },
     "snow": {
         "seed": 1,
@@ -143,6 +147,7 @@ _CHOICES = {"path": ("survey", "hover"), "preset": tuple(PRESETS), "water.type":
 _POSITIVE = {"duration_s", "fps", "width", "height", "max_range_m", "exposure_s", "camera.hfov_deg",
              "camera.altitude_m", "optics.focus_m", "scene.grid_m", "snow.size_min_mm", "snow.size_max_mm",
              "snow.turbulence_tau_s", "sensor.white", "sensor.flicker_tau_s", "snow.gusts.tau_s", "snow.gusts.patch_m",
+             "sensor.exposure_drift_tau_s", "sensor.wb_drift_tau_s",
              "scene.pipeline.radius_m", "scene.cable.radius_m", "scene.legs.radius_m", "scene.ripples.wavelength_m"}
 
 

@@ -67,7 +67,9 @@ class Recording:
         # those many times faster than it broadcasts a length-1 or length-3 last axis.
         self.vignette3 = np.ascontiguousarray(np.broadcast_to(self.vignette, (H, W, 3)))
         self.wb3 = np.ascontiguousarray(np.broadcast_to(self.wb, (H, W, 3)))
-        self.flicker = self._flicker()
+        self.wb0, self.wb3_0 = self.wb, self.wb3
+        self.flicker = self._flicker() * self._exposure_drift()
+        self.wb_drift = self._wb_drift()
         self.gust = gust_series(spec["snow"]["gusts"], int(spec["snow"]["gusts"]["seed"]), self.n_frames, 1.0 / self.fps)
         self.optics = dict(spec["optics"])
         self.optics["psf_px"] = spec["optics"]["psf_mrad"] * 1e-3 * self.intr.fx
@@ -122,6 +124,50 @@ class Recording:
         if beta <= 0:
             return None
         return self.water.haze(depth, beta)
+
+    def _exposure_drift(self) -> np.ndarray:
+        """The camera's auto-exposure hunting (n,): a damped oscillation driven by noise (an
+        AR(2) process in log exposure: it overshoots and swings back over ~``tau``), relative
+        std ``exposure_drift``; the same in both frames (the camera meters the scene)."""
+        s = self.spec["sensor"]
+        n, amp = self.n_frames, float(s["exposure_drift"])
+        if amp == 0:
+            return np.ones(n, np.float32)
+        rng = np.random.default_rng(np.random.SeedSequence([int(s["seed"]), 0xAE]))
+        r = np.exp(-1.0 / (self.fps * s["exposure_drift_tau_s"]))
+        w = 2 * np.pi / (self.fps * 2 * s["exposure_drift_tau_s"])  # swings with period 2 tau
+        a1, a2 = 2 * r * np.cos(w), -r * r
+        x = np.zeros(n + 50)
+        e = rng.standard_normal(n + 50)
+        for i in range(2, n + 50):
+            x[i] = a1 * x[i - 1] + a2 * x[i - 2] + e[i]
+        x = x[50:]  # a burn-in: roughly stationary from the first frame
+        x /= np.sqrt((1 - a2) / ((1 + a2) * ((1 - a2) ** 2 - a1 * a1)))  # the AR(2)'s stationary std
+        return np.exp(amp * x).astype(np.float32)
+
+    def _wb_drift(self) -> np.ndarray:
+        """The camera's white balance drifting (n, 3) (red and blue gains relative to green,
+        each a slow Gauss-Markov walk of relative std ``wb_drift`` over ``wb_drift_tau_s``)."""
+        s = self.spec["sensor"]
+        n = self.n_frames
+        out = np.ones((n, 3), np.float32)
+        if float(s["wb_drift"]) == 0:
+            return out
+        rng = np.random.default_rng(np.random.SeedSequence([int(s["seed"]), 0x3B]))
+        a = np.exp(-1.0 / (self.fps * s["wb_drift_tau_s"]))
+        v = rng.standard_normal(2)
+        for i in range(n):
+            out[i, 0], out[i, 2] = np.exp(float(s["wb_drift"]) * v)
+            v = a * v + np.sqrt(1 - a * a) * rng.standard_normal(2)
+        return out
+
+    def _white_balance(self, k: int) -> None:
+        """Set the white balance of frame ``k`` (``wb`` and its full-frame ``wb3``)."""
+        d = self.wb_drift[k]
+        self.wb = self.wb0 * d
+        self.wb3 = np.empty_like(self.wb3_0)
+        for ch in range(3):  # planes: a broadcast length-3 axis is many times slower
+            self.wb3[..., ch] = self.wb3_0[..., ch] * d[ch]
 
     # ------------------------------------------------------------------ background
     def background(self, R: np.ndarray, c: np.ndarray):
@@ -341,6 +387,7 @@ class Recording:
                 particles.advance(dt)
                 continue
             R, c = self.poses[k]
+            self._white_balance(k)
             L_bg, depth = self.background(R, c)
             haze = self._haze(depth, k)
             if haze is not None:  # in both frames: the water the particles float in
