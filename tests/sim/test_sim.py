@@ -86,6 +86,31 @@ def test_another_particle_seed_changes_only_the_snow(tiny_recording, tmp_path):
     assert (out / "video.mkv").read_bytes() != (other / "video.mkv").read_bytes()
 
 
+def test_h264_delivery_decodes_frame_exact_through_the_clip_stage(tmp_path):
+    from fractions import Fraction
+
+    from marinesnow.clips.extract import extract_clip
+
+    spec = {**TINY, "duration_s": 2.4, "delivery": {"crf": 18, "gop": 5}}
+    out = tmp_path / "rec"
+    simulate_recording(spec, out, "rec")
+    info = video.probe(out / "video.mp4")
+    assert info.frame_count == 24 and (info.width, info.height) == (96, 64)
+    lossless = video.read_video(out / "video.mkv").astype(float)
+    delivered = video.read_video(out / "video.mp4")
+    assert delivered.shape == lossless.shape
+    # lossy (a real codec) but close: each decoded frame is nearest to its own lossless frame
+    err = ((delivered.astype(float)[:, None] - lossless[None]) ** 2).mean(axis=(2, 3, 4))
+    assert np.array_equal(err.argmin(1), np.arange(24)) and 0 < err.diagonal().max() < 30
+    # a clip that starts between keyframes (frames 7-18): the clip stage seeks to the keyframe
+    # before, decodes forward and keeps exactly those frames, bit for bit as decoded
+    clip = tmp_path / "clip.mkv"
+    side = extract_clip(out / "video.mp4", Fraction(7, 10), Fraction(19, 10), clip)
+    got = video.read_video(clip)
+    assert side["frame_count"] == 12 and side["first_frame_index"] == 7
+    assert np.array_equal(got, delivered[7:19])
+
+
 def test_a_failed_render_leaves_nothing(tmp_path):
     with pytest.raises(UserError, match="snow.size_min_mm"):
         simulate_recording({**TINY, "snow": {"size_min_mm": 20.0}}, tmp_path / "bad", "bad")

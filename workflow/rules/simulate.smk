@@ -1,5 +1,5 @@
 # Stage 0: render the synthetic recordings (the embedded demo) with their ground truth.
-#   {simulate.out_dir}/{name}/{video.mkv, clean.mkv, poses.txt, intrinsics.json, depth.npz,
+#   {simulate.out_dir}/{name}/{video.mkv, video.mp4, clean.mkv, poses.txt, intrinsics.json, depth.npz,
 #   snow.npz, meta.json}; one job per recording, run when a later rule asks for its files.
 
 import re
@@ -7,7 +7,7 @@ import re
 SIM = config.get("simulate") or {}
 SIM_DIR = SIM.get("out_dir", "resources/demo")
 SIM_RECORDINGS = SIM.get("recordings") or {}
-SIM_FILES = ["video.mkv", "clean.mkv", "poses.txt", "intrinsics.json", "depth.npz", "snow.npz", "meta.json"]
+SIM_FILES = ["video.mkv", "video.mp4", "clean.mkv", "poses.txt", "intrinsics.json", "depth.npz", "snow.npz", "meta.json"]
 
 
 def sim_spec(wildcards):
@@ -20,7 +20,7 @@ def sim_spec(wildcards):
 
 rule simulate:
     output:
-        **{f.split(".")[0]: f"{SIM_DIR}/{{sim}}/{f}" for f in SIM_FILES},
+        **{("delivered" if f == "video.mp4" else f.split(".")[0]): f"{SIM_DIR}/{{sim}}/{f}" for f in SIM_FILES},
     params:
         spec=sim_spec,  # every key: a change reruns the recording
         name=lambda wc: wc.sim,

@@ -142,6 +142,15 @@ properties:
             max_range_m: {type: number, exclusiveMinimum: 0, description: "z-depth beyond which rays count as open water (default 9)"}
             exposure_s: {type: number, exclusiveMinimum: 0, description: "shutter time: the motion blur of the snow (default 0.02)"}
             optional: {type: boolean, description: "true: 'marinesnow simulate' renders it only when named with --only (default false)"}
+            delivery:
+              type: object
+              additionalProperties: false
+              description: >-
+                video.mp4, the snowy recording as ROV footage is delivered (H.264 yuv420p in MP4),
+                beside the lossless video.mkv; the clean twin and the ground truth stay lossless
+              properties:
+                crf: {type: integer, minimum: 0, maximum: 51, description: "x264 constant rate factor (default 23)"}
+                gop: {type: integer, minimum: 1, description: "keyframe interval in frames (default 25)"}
             camera:
               type: object
               additionalProperties: false

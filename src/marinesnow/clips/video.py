@@ -300,13 +300,15 @@ class VideoWriter:
     """
 
     def __init__(self, path: str | os.PathLike, fps: Fraction | float, codec: str = "ffv1",
-                 crf: int = 20):
+                 crf: int = 20, gop: int | None = None, threads: int | None = None):
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.tmp = temporary_path(self.path)
         self.fps = Fraction(str(fps)).limit_denominator(1001 * 1000)
         self.codec = codec
         self.crf = crf
+        self.gop = gop  # h264: keyframe interval (None: the encoder's default)
+        self.threads = threads  # encoder threads (None: automatic); 1 gives byte-identical H.264
         fmt = _CONTAINER_FORMATS.get(self.path.suffix.lower())
         if fmt is None:
             raise UserError(self.path, f"unknown video suffix (use one of {', '.join(_CONTAINER_FORMATS)})")
@@ -324,13 +326,17 @@ class VideoWriter:
             s.pix_fmt = "bgr0"  # FFV1 codes 8-bit RGB as bgr0 (reversible colour transform, lossless)
             s.width, s.height = width, height
         elif self.codec == "h264":
-            s = self._container.add_stream("libx264", rate=self.fps,
-                                           options={"crf": str(self.crf), "preset": "veryfast"})
+            opts = {"crf": str(self.crf), "preset": "veryfast"}
+            if self.gop:
+                opts["g"] = str(int(self.gop))
+            s = self._container.add_stream("libx264", rate=self.fps, options=opts)
             s.pix_fmt = "yuv420p"
             s.width, s.height = width - width % 2, height - height % 2
         else:
             raise ValueError(f"codec must be 'ffv1' or 'h264', got {self.codec!r}")
         s.thread_type = "AUTO"
+        if self.threads:
+            s.codec_context.thread_count = int(self.threads)
         s.codec_context.time_base = Fraction(1) / self.fps
         self._stream = s
 

@@ -27,6 +27,10 @@ DEFAULTS: dict = {
     "max_range_m": 9.0,          # z-depth beyond which rays count as open water
     "exposure_s": 0.02,          # shutter time (motion blur of the snow)
     "optional": False,           # true: rendered only on request (--only NAME, or a rule asking for it)
+    "delivery": {                # video.mp4: the snowy recording as ROV footage is delivered (H.264)
+        "crf": 23,               # x264 constant rate factor (quality: lower is better; 23 its default)
+        "gop": 25,               # a keyframe every this many frames
+    },
     "camera": {
         "hfov_deg": 72.0,
         "altitude_m": 1.7,       # above the mean seabed
@@ -144,7 +148,7 @@ SEABEDS: dict = {
 
 _CHOICES = {"path": ("survey", "hover"), "preset": tuple(PRESETS), "water.type": tuple(WATERS),
             "scene.seabed": tuple(SEABEDS)}
-_POSITIVE = {"duration_s", "fps", "width", "height", "max_range_m", "exposure_s", "camera.hfov_deg",
+_POSITIVE = {"delivery.gop", "duration_s", "fps", "width", "height", "max_range_m", "exposure_s", "camera.hfov_deg",
              "camera.altitude_m", "optics.focus_m", "scene.grid_m", "snow.size_min_mm", "snow.size_max_mm",
              "snow.turbulence_tau_s", "sensor.white", "sensor.flicker_tau_s", "snow.gusts.tau_s", "snow.gusts.patch_m",
              "sensor.exposure_drift_tau_s", "sensor.wb_drift_tau_s",
