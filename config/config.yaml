@@ -72,13 +72,14 @@ simulate:
 
 # ---------------------------------------------------------------- recordings
 # id -> a video file (MP4/MOV/MKV...) or a folder of frames (sorted by name) with its fps.
+# The demo reads what an ROV delivers: H.264 in MP4 (video.mp4; video.mkv is its lossless twin).
 recordings:
-  survey_lowsnow: {path: resources/demo/survey_lowsnow/video.mkv}
-  survey_oceanic: {path: resources/demo/survey_oceanic/video.mkv}
-  survey_turbid: {path: resources/demo/survey_turbid/video.mkv}
-  hover_heavysnow: {path: resources/demo/hover_heavysnow/video.mkv}
-  eval_heavy: {path: resources/demo/eval_heavy/video.mkv}
-  eval_light: {path: resources/demo/eval_light/video.mkv}
+  survey_lowsnow: {path: resources/demo/survey_lowsnow/video.mp4}
+  survey_oceanic: {path: resources/demo/survey_oceanic/video.mp4}
+  survey_turbid: {path: resources/demo/survey_turbid/video.mp4}
+  hover_heavysnow: {path: resources/demo/hover_heavysnow/video.mp4}
+  eval_heavy: {path: resources/demo/eval_heavy/video.mp4}
+  eval_light: {path: resources/demo/eval_light/video.mp4}
   # pool: {path: ../shared/data/subvo/images, fps: 1}
 
 # ---------------------------------------------------------------- clips

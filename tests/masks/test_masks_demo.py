@@ -49,7 +49,7 @@ def config() -> dict:
 @pytest.fixture(scope="module")
 def hover(config, tmp_path_factory) -> Path:
     demo = Path(os.environ.get("MARINESNOW_DEMO", REPO / "resources" / "demo")) / NAME
-    if all((demo / f).exists() for f in ("video.mkv", "clean.mkv", "snow.npz")):
+    if all((demo / f).exists() for f in ("video.mkv", "video.mp4", "clean.mkv", "snow.npz")):
         return demo
     spec = ((config.get("simulate") or {}).get("recordings") or {}).get(NAME)
     if spec is None:
@@ -65,6 +65,8 @@ def hover(config, tmp_path_factory) -> Path:
 
 def test_hover_masks_match_the_simulators_truth(hover, config, tmp_path):
     clip_cfg = next(c for c in config["snow_clips"].values() if c["recording"] == NAME)
+    # the file the pipeline reads: the delivered H.264 video.mp4 when the config says so
+    source = hover / Path(config["recordings"][NAME]["path"]).name
     meta = json.loads((hover / "meta.json").read_text())
     fps = Fraction(str(meta["fps"]))
     start = parse_time(clip_cfg["start"])
@@ -72,11 +74,11 @@ def test_hover_masks_match_the_simulators_truth(hover, config, tmp_path):
     # the clips stage's own extraction (unless the clip is the whole recording), then the masks stage
     clip = tmp_path / "clip.mkv"
     if start == 0 and end * fps >= meta["frame_count"]:
-        clip = hover / "video.mkv"
+        clip = source
         info = video.probe(clip)
         side = {"frame_count": info.frame_count, "width": info.width, "height": info.height, "first_frame_index": 0}
     else:
-        side = extract_clip(hover / "video.mkv", start, end, clip)
+        side = extract_clip(source, start, end, clip)
     settings = MaskSettings.from_config(config["masks"])
     info = build_masks(clip, side, clip_cfg.get("patches", "auto"), settings,
                        tmp_path / "masks.npy", tmp_path / "info.json", tmp_path / "median.npy", "hover")
@@ -95,7 +97,10 @@ def test_hover_masks_match_the_simulators_truth(hover, config, tmp_path):
     for p, patch in enumerate(info["patches"]):
         x, y, w, h = patch["box"]
         err = np.abs(medians[p] - background[y:y + h, x:x + w])
-        assert err.mean() < 0.2 * noise and np.percentile(err, 99) <= noise, (err.mean(), noise)
+        # a lossy source (the delivered H.264) adds its own error, against the lossless clean twin
+        # (~1.2 grey levels mean at crf 23: smoothing, 4:2:0 chroma): twice the tolerance there
+        tol = 1.0 if source.suffix == ".mkv" else 2.5
+        assert err.mean() < 0.2 * tol * noise and np.percentile(err, 99) <= tol * noise, (err.mean(), noise)
         truth = np.zeros(n)
         sel = ((parts[:, 0] >= first) & (parts[:, 0] < first + n) & (parts[:, 1] >= x) & (parts[:, 1] < x + w)
                & (parts[:, 2] >= y) & (parts[:, 2] < y + h) & (parts[:, 6] * 255 >= settings.snow_threshold))
