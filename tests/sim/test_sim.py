@@ -452,6 +452,32 @@ def test_auto_exposure_and_white_balance_drift_in_both_frames():
     assert m0[:, 1].max() - m0[:, 1].min() < 0.3
 
 
+def test_snow_statistics_count_size_and_contrast_of_bright_blobs():
+    from marinesnow.sim.realism import snow_statistics
+
+    rng = np.random.default_rng(2)
+    img = np.full((120, 160, 3), 60, np.uint8) + rng.integers(0, 3, (120, 160, 3)).astype(np.uint8)
+    cv2.circle(img, (30, 30), 3, (120, 120, 120), -1)      # 29 px, +60
+    cv2.rectangle(img, (80, 60), (81, 61), (90, 90, 90), -1)  # 4 px, +30
+    img[100, 140] = 200                                       # 1 px, +140
+    rock = np.zeros((120, 160), np.float32)
+    cv2.circle(rock, (40, 95), 30, 40.0, -1)
+    rock = cv2.GaussianBlur(rock, (0, 0), 1.0)                # a bright boulder (lens-blurred edge): not snow
+    img = np.clip(img + rock[..., None], 0, 255).astype(np.uint8)
+    s = snow_statistics(img, threshold=12)
+    assert s["particles"] == 3
+    assert sorted(s["areas"]) == [1, 4, 29]
+    assert np.allclose(sorted(s["contrast"]), [30, 60, 140], atol=3)
+    # on a rendered frame the blobs the snow adds (snowy minus its clean twin: the seabed's own
+    # bright specks count too, as they would in real footage) are the simulator's particles of
+    # at least that contrast
+    spec = {"width": 320, "height": 180, "duration_s": 0.3, "start_x_m": 34, "snow": {"density_per_m3": 600}}
+    counts = [(snow_statistics(fr.snowy)["particles"] - snow_statistics(fr.clean)["particles"],
+               int((fr.particles[:, 5] >= 12 / 255).sum())) for fr in Recording(resolve_spec(spec)).frames(0, 3)]
+    for added, truth in counts:
+        assert truth > 50 and 0.6 * truth < added < 1.4 * truth, counts
+
+
 def test_gaussian_field_is_standard_normal_and_reproducible():
     q = normal_table()
     assert q.dtype == np.float32 and np.all(np.diff(q) > 0)

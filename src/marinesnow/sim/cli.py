@@ -23,6 +23,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--out", metavar="DIR", help="output folder instead of simulate.out_dir")
     p.add_argument("--preview", metavar="PNG",
                    help="write a contact sheet (clean and snowy frame of each recording) instead of rendering")
+    p.add_argument("--real", action="append", metavar="PATH",
+                   help="with --preview: also a realism sheet (PNG-stem.realism.png): rendered frames beside these "
+                        "real ones (a folder of images or a video; repeatable, e.g. ../shared/data/subvo/images), "
+                        "with particles per frame, size and contrast histograms of both")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=run)
     return p
@@ -59,6 +63,11 @@ def run(args: argparse.Namespace) -> None:
     if args.preview:
         path = contact_sheet(recs, args.preview)
         print(f"{path}: contact sheet of {', '.join(recs)}")
+        if args.real:
+            from .preview import realism_preview
+
+            sheet = realism_preview(recs, args.real, Path(path).with_suffix(".realism.png"))
+            print(f"{sheet}: realism sheet of {', '.join(recs)} beside {', '.join(args.real)}")
         return
     for name, spec in recs.items():
         if spec.get("optional") and not args.only:

@@ -21,6 +21,25 @@ def preview_frames(spec: dict, name: str, at: float = 0.5) -> tuple[np.ndarray, 
     return fr.clean, fr.snowy
 
 
+def preview_run(spec: dict, name: str, n: int = 20, at: float = 0.5) -> list[np.ndarray]:
+    """``n`` consecutive snowy RGB frames of one recording around fraction ``at`` of its length."""
+    full = resolve_spec(spec, f"simulate.recordings.{name}")
+    rec = Recording(full)
+    k = max(0, min(int(at * rec.n_frames) - n // 2, rec.n_frames - n))
+    return [fr.snowy for fr in rec.frames(k, k + n)]
+
+
+def realism_preview(recordings: dict, real: list, out: str | Path, n: int = 20) -> Path:
+    """The realism sheet (:func:`marinesnow.sim.realism.realism_sheet`): ``n`` frames of each
+    recording (name -> spec) beside ``n`` of each real footage (folders of images or videos)."""
+    from .realism import real_frames, realism_sheet
+
+    rendered = {name: preview_run(spec, name, n) for name, spec in recordings.items()}
+    width = next(iter(rendered.values()))[0].shape[1]
+    reals = {Path(p).name if Path(p).name != "images" else Path(p).parent.name: real_frames(p, n, width) for p in real}
+    return realism_sheet(rendered, reals, out)
+
+
 def contact_sheet(recordings: dict, out: str | Path, width: int = 560, at: float = 0.5) -> Path:
     """Write a PNG with one row per recording (name -> spec): clean | snowy, ``width`` px each."""
     rows = []
