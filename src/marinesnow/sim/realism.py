@@ -102,29 +102,27 @@ def realism_sheet(rendered: dict, real: dict, out: str | Path, **kw) -> Path:
     groups = [(f"{k} (rendered)", v) for k, v in rendered.items()] + [(f"{k} (real)", v) for k, v in real.items()]
     stats = {name: footage_statistics(frames, **kw) for name, frames in groups}
     cols = max(3, len(groups))
-    fig = plt.figure(figsize=(3.2 * cols, 6.4), dpi=100)
-    for i, (name, frames) in enumerate(groups):
-        ax = fig.add_subplot(2, cols, i + 1)
-        ax.imshow(frames[len(frames) // 2])
-        s = stats[name]
-        ax.set_title(f"{name}\n{s['particles'].mean():.0f} particles/frame", fontsize=8)
+    fig = plt.figure(figsize=(max(2.6 * cols, 12), 6.6), dpi=100, layout="constrained")
+    top, bottom = fig.subfigures(2, 1, height_ratios=[1, 1.5])
+    for ax, (name, frames) in zip(top.subplots(1, cols, squeeze=False)[0], groups + [None] * (cols - len(groups))):
         ax.axis("off")
-    ax = fig.add_subplot(2, 3, 4)
+        if name is None:
+            continue
+        ax.imshow(frames[len(frames) // 2])
+        ax.set_title(f"{name}\n{stats[name]['particles'].mean():.0f} blobs/frame", fontsize=8)
+    a1, a2, a3 = bottom.subplots(1, 3)
     for name, s in stats.items():
-        ax.plot(s["particles"], label=name)
-    ax.set(xlabel="frame", ylabel="particles", title="particles per frame")
-    ax.legend(fontsize=6)
-    ax = fig.add_subplot(2, 3, 5)
+        a1.plot(s["particles"], label=name)
+    a1.set(xlabel="frame", ylabel="particles", title="particles per frame")
+    a1.legend(fontsize=6)
     bins = np.unique(np.geomspace(1, 2500, 25).astype(int))
     for name, s in stats.items():
         h, e = np.histogram(s["areas"], bins=bins)
-        ax.loglog(0.5 * (e[1:] + e[:-1]), np.maximum(h / max(len(s["particles"]), 1), 1e-3), ".-", label=name)
-    ax.set(xlabel="area (px)", ylabel="particles per frame", title="size histogram")
-    ax = fig.add_subplot(2, 3, 6)
+        a2.loglog(0.5 * (e[1:] + e[:-1]), np.maximum(h / max(len(s["particles"]), 1), 1e-3), ".-", label=name)
+    a2.set(xlabel="area (px)", ylabel="particles per frame", title="size histogram")
     for name, s in stats.items():
-        ax.hist(s["contrast"], bins=np.arange(0, 130, 4), histtype="step", density=True, label=name)
-    ax.set(xlabel="peak contrast (grey levels)", ylabel="density", title="contrast against local background")
-    fig.tight_layout()
+        a3.hist(s["contrast"], bins=np.arange(0, 130, 4), histtype="step", density=True, label=name)
+    a3.set(xlabel="peak contrast (grey levels)", ylabel="density", title="contrast against local background")
     out = Path(out)
     with atomic_output(out) as tmp:
         fig.savefig(tmp, format=out.suffix.lstrip(".") or "png")
