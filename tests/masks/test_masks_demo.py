@@ -1,19 +1,17 @@
 """Masks on the demo hover recording (static camera, heavy snow) against the simulator's truth.
 
 * the temporal median of each patch recovers the clean twin's background within sensor noise;
-* the masks' particles per frame correlate (Pearson >= 0.8, over every frame of every mask)
-  with the simulator's visible particles in the patch (those at least as bright as the masks'
-  snow threshold).
+* the masks' particles per frame correlate (Pearson >= 0.8, within each mask and over every
+  frame of every mask) with the simulator's visible particles in the patch (those at least as
+  bright as the masks' snow threshold).
 
-Per mask the correlation is bounded by how little the true count varies over a clip of steady
-snow: the demo's heavy snow has ~150-250 visible particles per patch and frame, varying by
-+-10, while counting connected components in so crowded a layer is off by about as much
-(particles overlap and merge, or straddle the border; even the noise-free layer, snowy - clean,
-counted the same way does no better). So the 0.8 applies to all masks' frames together (the
-count must follow the truth across patches of different snow density and over time), and each
-mask's mean count must be within 25 % of its truth (merging undercounts crowded snow by ~20 %).
-A per-mask correlation floor is not asserted: on a fresh 15 s render one patch gave r = 0.23
-(0.38-0.83 on others). Time-varying snow density in the hover spec would make it meaningful.
+Within each mask, too, the count must follow the truth (Pearson >= 0.8): the demo's hover spec
+has snow that comes in gusts (``snow.gusts``), so the true count per patch moves by a factor of
+2-5 over the clip and dominates the counting error of connected components in crowded snow
+(particles overlap and merge, or straddle the border: ~+-10 per frame). At steady snow the
+true count varied by only +-10 too, and one patch gave r = 0.23 (0.38-0.83 on others); that is
+why this check once had to be dropped. Each mask's mean count must also be within 25 % of its
+truth (merging undercounts crowded snow by ~20 %).
 
 Uses ``resources/demo/hover_heavysnow`` (``$MARINESNOW_DEMO/hover_heavysnow``) when the workflow
 has rendered it; otherwise renders the configured spec (``simulate.recordings.hover_heavysnow``,
@@ -51,7 +49,7 @@ def config() -> dict:
 @pytest.fixture(scope="module")
 def hover(config, tmp_path_factory) -> Path:
     demo = Path(os.environ.get("MARINESNOW_DEMO", REPO / "resources" / "demo")) / NAME
-    if all((demo / f).exists() for f in ("video.mkv", "clean.mkv", "snow.npz")):
+    if all((demo / f).exists() for f in ("video.mkv", "video.mp4", "clean.mkv", "snow.npz")):
         return demo
     spec = ((config.get("simulate") or {}).get("recordings") or {}).get(NAME)
     if spec is None:
@@ -67,6 +65,8 @@ def hover(config, tmp_path_factory) -> Path:
 
 def test_hover_masks_match_the_simulators_truth(hover, config, tmp_path):
     clip_cfg = next(c for c in config["snow_clips"].values() if c["recording"] == NAME)
+    # the file the pipeline reads: the delivered H.264 video.mp4 when the config says so
+    source = hover / Path(config["recordings"][NAME]["path"]).name
     meta = json.loads((hover / "meta.json").read_text())
     fps = Fraction(str(meta["fps"]))
     start = parse_time(clip_cfg["start"])
@@ -74,11 +74,11 @@ def test_hover_masks_match_the_simulators_truth(hover, config, tmp_path):
     # the clips stage's own extraction (unless the clip is the whole recording), then the masks stage
     clip = tmp_path / "clip.mkv"
     if start == 0 and end * fps >= meta["frame_count"]:
-        clip = hover / "video.mkv"
+        clip = source
         info = video.probe(clip)
         side = {"frame_count": info.frame_count, "width": info.width, "height": info.height, "first_frame_index": 0}
     else:
-        side = extract_clip(hover / "video.mkv", start, end, clip)
+        side = extract_clip(source, start, end, clip)
     settings = MaskSettings.from_config(config["masks"])
     info = build_masks(clip, side, clip_cfg.get("patches", "auto"), settings,
                        tmp_path / "masks.npy", tmp_path / "info.json", tmp_path / "median.npy", "hover")
@@ -97,7 +97,10 @@ def test_hover_masks_match_the_simulators_truth(hover, config, tmp_path):
     for p, patch in enumerate(info["patches"]):
         x, y, w, h = patch["box"]
         err = np.abs(medians[p] - background[y:y + h, x:x + w])
-        assert err.mean() < 0.2 * noise and np.percentile(err, 99) <= noise, (err.mean(), noise)
+        # a lossy source (the delivered H.264) adds its own error, against the lossless clean twin
+        # (~1.2 grey levels mean at crf 23: smoothing, 4:2:0 chroma): twice the tolerance there
+        tol = 1.0 if source.suffix == ".mkv" else 2.5
+        assert err.mean() < 0.2 * tol * noise and np.percentile(err, 99) <= tol * noise, (err.mean(), noise)
         truth = np.zeros(n)
         sel = ((parts[:, 0] >= first) & (parts[:, 0] < first + n) & (parts[:, 1] >= x) & (parts[:, 1] < x + w)
                & (parts[:, 2] >= y) & (parts[:, 2] < y + h) & (parts[:, 6] * 255 >= settings.snow_threshold))
@@ -105,7 +108,9 @@ def test_hover_masks_match_the_simulators_truth(hover, config, tmp_path):
         ours = np.asarray(patch["stats"]["particles"], float)
         r = np.corrcoef(ours, truth)[0, 1]
         what = f"{patch['id']} {patch['box']}: Pearson {r:.3f}, ours {ours.mean():.1f}, truth {truth.mean():.1f}/frame"
-        assert abs(ours.mean() - truth.mean()) <= 0.25 * truth.mean(), what
+        print(what)
+        assert truth.max() >= 2 * max(truth.min(), 1), f"{what}: the truth must vary (gusts), {truth.min()}-{truth.max()}"
+        assert r >= 0.8 and abs(ours.mean() - truth.mean()) <= 0.25 * truth.mean(), what
         all_ours.append(ours)
         all_truth.append(truth)
     r = np.corrcoef(np.concatenate(all_ours), np.concatenate(all_truth))[0, 1]

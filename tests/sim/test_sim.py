@@ -20,6 +20,7 @@ from marinesnow.clips import video
 from marinesnow.errors import UserError
 from marinesnow.sim import DEFAULTS, Recording, raycast, resolve_spec, simulate_recording
 from marinesnow.sim.camera import read_tum
+from marinesnow.sim.gusts import gust_series
 from marinesnow.sim.noise import gaussian_field, normal_table
 from marinesnow.sim.snow import STAMPS, Particles, footprint_radius, power_law_cdf, sample_diameters, splat
 
@@ -83,6 +84,31 @@ def test_another_particle_seed_changes_only_the_snow(tiny_recording, tmp_path):
     simulate_recording(spec, other, "tiny")
     assert (out / "clean.mkv").read_bytes() == (other / "clean.mkv").read_bytes()
     assert (out / "video.mkv").read_bytes() != (other / "video.mkv").read_bytes()
+
+
+def test_h264_delivery_decodes_frame_exact_through_the_clip_stage(tmp_path):
+    from fractions import Fraction
+
+    from marinesnow.clips.extract import extract_clip
+
+    spec = {**TINY, "duration_s": 2.4, "delivery": {"crf": 18, "gop": 5}}
+    out = tmp_path / "rec"
+    simulate_recording(spec, out, "rec")
+    info = video.probe(out / "video.mp4")
+    assert info.frame_count == 24 and (info.width, info.height) == (96, 64)
+    lossless = video.read_video(out / "video.mkv").astype(float)
+    delivered = video.read_video(out / "video.mp4")
+    assert delivered.shape == lossless.shape
+    # lossy (a real codec) but close: each decoded frame is nearest to its own lossless frame
+    err = ((delivered.astype(float)[:, None] - lossless[None]) ** 2).mean(axis=(2, 3, 4))
+    assert np.array_equal(err.argmin(1), np.arange(24)) and 0 < err.diagonal().max() < 30
+    # a clip that starts between keyframes (frames 7-18): the clip stage seeks to the keyframe
+    # before, decodes forward and keeps exactly those frames, bit for bit as decoded
+    clip = tmp_path / "clip.mkv"
+    side = extract_clip(out / "video.mp4", Fraction(7, 10), Fraction(19, 10), clip)
+    got = video.read_video(clip)
+    assert side["frame_count"] == 12 and side["first_frame_index"] == 7
+    assert np.array_equal(got, delivered[7:19])
 
 
 def test_a_failed_render_leaves_nothing(tmp_path):
@@ -166,8 +192,10 @@ def test_particle_sizes_follow_the_power_law():
 
 
 def test_particle_population_density_sizes_and_albedo():
-    p = resolve_spec({"snow": {"density_per_m3": 400, "albedo_sigma": 0.3, "albedo_median": 0.4}})["snow"]
+    p = resolve_spec({"snow": {"density_per_m3": 400, "albedo_sigma": 0.3, "albedo_median": 0.4,
+                               "gusts": {"log_std": 0, "patchiness": 0}}})["snow"]
     parts = Particles(p, np.zeros(3), np.array([1.0, 0.0, 0.0]))
+    assert parts.cap == 1 and parts.present(1.0).all()  # steady snow: every particle, always
     # Inside the smallest cube all size classes overlap: there the full distribution holds.
     L = p["box_m"][0]
     centre = Particles.box_centre(np.zeros(3), np.array([1.0, 0, 0]), L)
@@ -181,6 +209,37 @@ def test_particle_population_density_sizes_and_albedo():
     assert ks < 1.63 / np.sqrt(n)
     la = np.log(parts.albedo[parts.albedo < 1.0])
     assert abs(np.median(la) - np.log(0.4)) < 0.02 and abs(la.std() - 0.3) < 0.02
+
+
+def test_snow_density_comes_in_gusts_and_patches_around_the_configured_mean():
+    g = {"log_std": 0.5, "tau_s": 3.0, "patchiness": 0.0, "patch_m": 2.0}
+    m = gust_series(g, 4, 100000, 0.1)
+    assert abs(m.mean() - 1) < 0.05 and abs(np.log(m).std() - 0.5) < 0.03
+    lag = int(3.0 / 0.1)
+    x = np.log(m) - np.log(m).mean()
+    assert 0.3 < np.mean(x[lag:] * x[:-lag]) / x.var() < 0.9  # correlated over seconds, not frames
+    # within 20 s at 10 fps the density moves by a factor of 2-5 (every seed tried)
+    ratios = [gust_series(g, s, 200, 0.1).max() / gust_series(g, s, 200, 0.1).min() for s in range(20)]
+    assert np.median(ratios) > 2 and min(ratios) > 1.5 and max(ratios) < 8
+    # the population follows the factor: particles present in the inner cube ~ density * m
+    p = resolve_spec({"snow": {"density_per_m3": 200, "gusts": g}})["snow"]
+    parts = Particles(p, np.zeros(3), np.array([1.0, 0.0, 0.0]))
+    L = p["box_m"][0]
+    centre = Particles.box_centre(np.zeros(3), np.array([1.0, 0, 0]), L)
+    inner = np.all(np.abs(parts.wrapped(np.zeros(3), np.array([1.0, 0, 0])).T - centre) < L / 2 * 0.999, axis=1)
+    for f in (0.5, 1.0, 2.0):
+        expected = 200 * f * L ** 3
+        assert abs((parts.present(f) & inner).sum() - expected) < 4 * np.sqrt(expected)
+    # patches: 1 m cells of the cube hold very different numbers (Poisson alone: ~+-7 %)
+    p = resolve_spec({"snow": {"density_per_m3": 200, "gusts": {"log_std": 0, "patchiness": 0.6,
+                                                                 "patch_m": 2.0}}})["snow"]
+    parts = Particles(p, np.zeros(3), np.array([1.0, 0.0, 0.0]))
+    X = parts.wrapped(np.zeros(3), np.array([1.0, 0, 0]))
+    inner = np.all(np.abs(X.T - centre) < L / 2 * 0.999, axis=1)
+    on = parts.present(1.0) & inner
+    cells = [(on & (X[0] >= c0) & (X[0] < c0 + 1) & (X[1] >= c1) & (X[1] < c1 + 1)).sum()
+             for c0 in np.arange(-0.8, 3.2) for c1 in np.arange(-2, 2)]
+    assert np.std(cells) > 4 * np.sqrt(np.mean(cells))
 
 
 def test_particles_drift_in_all_directions_not_falling():
@@ -274,6 +333,149 @@ def test_splat_matches_the_slow_reference():
     # float32 kernels against float64: they differ only at the discs' edges, by ~1e-7 of a disc
     assert np.allclose(S, Sr, rtol=1e-4, atol=1e-5) and np.allclose(A, Ar, rtol=1e-4, atol=1e-5)
     assert np.allclose(kmax, kr, rtol=1e-4, atol=1e-7)
+
+
+def test_elongated_particles_keep_their_area_and_stretch_along_their_axis():
+    H, W = 80, 80
+    depth = np.zeros((H, W), np.float32)
+    a = b = np.array([[40.0, 40.0]])
+    ang = np.deg2rad(30)
+    moments = []
+    for stretch in (1.0, 3.0):
+        shape = np.array([[stretch, np.cos(ang), np.sin(ang), 0, 0, 0, 0]])
+        S, A, _ = splat(a, b, np.array([3.0]), np.array([20.0]), np.ones((1, 3)), np.array([1.0]), depth, shape=shape)
+        assert abs(A.sum() - 20.0) < 1e-3  # the alpha integrates to the (opacity x) projected area
+        yy, xx = np.mgrid[:H, :W]
+        u = (xx - 40) * np.cos(ang) + (yy - 40) * np.sin(ang)
+        v = -(xx - 40) * np.sin(ang) + (yy - 40) * np.cos(ang)
+        moments.append(((A * u * u).sum() / A.sum(), (A * v * v).sum() / A.sum()))
+    (u1, v1), (u3, v3) = moments
+    assert abs(u1 / v1 - 1) < 0.02
+    assert 6 < u3 / v3 < 10 and abs(v3 - v1) < 0.1 * v1  # ~stretch^2 along the axis, same across
+    # lumps break the ellipse's symmetry (the 3rd harmonic: not point-symmetric)
+    shape = np.array([[1.0, 1.0, 0.0, 0.0, 0.0, 0.3, 0.0]])
+    _, A, _ = splat(a, b, np.array([6.0]), np.array([20.0]), np.ones((1, 3)), np.array([1.0]), depth, shape=shape)
+    assert np.abs(A - A[::-1, ::-1]).max() > 0.05 * A.max()
+
+
+def test_streaks_grow_with_relative_speed_and_exposure():
+    from marinesnow.sim.snow import Particles
+    from marinesnow.sim.snowlayer import snow_layer
+
+    def streaks(**over):
+        spec = {"width": 160, "height": 90, "duration_s": 0.2, "max_range_m": 5.0, "start_x_m": 34, **over}
+        spec["snow"] = {"density_per_m3": 300, "current_mps": [0.0, 0.0, 0.0], "turbulence_mps": 0.005,
+                        "gusts": {"log_std": 0, "patchiness": 0}}
+        rec = Recording(resolve_spec(spec))
+        parts = Particles(rec.spec["snow"], rec.poses[0][1], rec.poses[0][0][:, 2])
+        L, depth = rec.background(*rec.poses[1])
+        parts.advance(1 / rec.fps)
+        _, _, tab = snow_layer(rec, 1, parts, depth, L)
+        near = tab["z"] < 2.0
+        return float(np.median(tab["streak"][near] / tab["z"][near] ** -1))  # px per (1/m)
+
+    base = streaks(exposure_s=0.02)
+    assert 1.7 < streaks(exposure_s=0.04) / base < 2.3  # twice the exposure, twice the streak
+    fast = streaks(exposure_s=0.02, camera={"speed_mps": 0.66})
+    assert 1.6 < fast / base < 2.4  # twice the survey speed
+    still = streaks(exposure_s=0.02, path="hover", camera={"jitter_px": 0.0})
+    assert still < 0.2 * base  # a hovering camera: only the particles' own slow drift
+
+
+def test_backscatter_cone_brightens_with_snow_density_and_falls_with_range():
+    spec = {"width": 160, "height": 90, "duration_s": 0.1, "max_range_m": 5.0, "start_x_m": 34,
+            "snow": {"gusts": {"log_std": 0, "patchiness": 0}}}
+    rec = Recording(resolve_spec(spec))
+    open_water = np.zeros((90, 160), np.float32)
+    h1, h2 = rec.water.haze(open_water, 0.02), rec.water.haze(open_water, 0.04)
+    assert h1.min() >= 0 and np.allclose(h2, 2 * h1, rtol=1e-5)  # linear in the density
+    # the cone: brightest where the beams are (lower half, lamps tilted down) and dark far off axis
+    g = h1[..., 1]
+    assert g.max() > 3 * np.percentile(g, 5)
+    # along a ray, the light scattered per metre falls with range (1/d^2 and attenuation) ...
+    s, cum, _, _ = rec.water.backscatter_table(beta=np.ones(3), ambient=False)
+    centre = cum[:, cum.shape[1] // 2, cum.shape[2] // 2, 1]
+    per_m = np.diff(centre) / np.diff(s)
+    far = s[1:] > 1.0
+    assert np.all(np.diff(per_m[far]) < 0) and per_m[far][-1] < 0.05 * per_m[far][0]
+    # ... so a near wall shows less veil than open water, which shows the whole beam
+    wall = np.full((90, 160), 0.5, np.float32)
+    assert rec.water.haze(wall, 0.02)[..., 1].mean() < 0.7 * g.mean()
+    # in the rendered frames (both: the haze is turbidity, part of the clean twin's water too)
+    frs = [next(Recording(resolve_spec(dict(spec, snow={"density_per_m3": dens, "gusts": {"log_std": 0, "patchiness": 0}}))
+                                ).frames(0, 1)) for dens in (200, 800)]
+    free = (frs[0].alpha < 1e-3) & (frs[1].alpha < 1e-3)
+    lo, hi = [fr.clean[free].astype(float).mean() for fr in frs]
+    none = next(Recording(resolve_spec(dict(spec, snow={"haze_m2": 0.0, "gusts": {"log_std": 0, "patchiness": 0}}))
+                          ).frames(0, 1)).clean[free].astype(float).mean()
+    assert hi - none > 2.5 * (lo - none) > 0
+
+
+def test_waters_and_seabeds_give_their_own_palettes():
+    # a kind's table gives defaults, the spec's own keys win
+    full = resolve_spec({"water": {"type": "oceanic", "phase_g": 0.7}, "scene": {"seabed": "rock"}})
+    assert full["water"]["attenuation_per_m"] == [0.52, 0.12, 0.08] and full["water"]["phase_g"] == 0.7
+    assert full["scene"]["rocks"]["cobbles_per_m2"] > resolve_spec({})["scene"]["rocks"]["cobbles_per_m2"]
+    assert resolve_spec({"water": {"type": "turbid", "attenuation_per_m": [1, 1, 1]}})["water"]["attenuation_per_m"] == [1, 1, 1]
+    with pytest.raises(UserError, match="water.type"):
+        resolve_spec({"water": {"type": "milky"}})
+
+    def mean_rgb(**over):
+        spec = {"width": 128, "height": 72, "duration_s": 0.1, "start_x_m": 5, "snow": {"density_per_m3": 0}, **over}
+        return next(Recording(resolve_spec(spec)).frames(0, 1)).clean.reshape(-1, 3).astype(float).mean(0)
+
+    coastal, oceanic, turbid = (mean_rgb(water={"type": t}) for t in ("coastal", "oceanic", "turbid"))
+    assert oceanic[2] / oceanic[1] > 1.05 * coastal[2] / coastal[1]  # bluer (clear water: blue goes farthest)
+    assert turbid[0] > turbid[2] and turbid[1] > turbid[2] and coastal[0] < coastal[2]  # brown, not green
+    veg, mud = mean_rgb(scene={"seabed": "vegetation"}), mean_rgb(scene={"seabed": "mud"})
+    assert veg[2] < 0.97 * coastal[2] and mud.sum() < coastal.sum()  # dark weed; silt darker than sand
+
+
+def test_auto_exposure_and_white_balance_drift_in_both_frames():
+    spec = {"width": 64, "height": 36, "duration_s": 30.0, "path": "hover", "start_x_m": 21,
+            "sensor": {"flicker": 0.0, "exposure_drift": 0.05, "wb_drift": 0.02}}
+    rec = Recording(resolve_spec(spec))
+    ev = np.log(rec.flicker)
+    assert abs(ev.std() - 0.05) < 0.005
+    # it hunts: swings back (negative correlation at about the swing's half period), slowly
+    half = int(rec.fps * 2.0)
+    x = ev - ev.mean()
+    assert np.mean(x[half:] * x[:-half]) < 0 < np.mean(x[1:] * x[:-1])
+    assert np.all(rec.wb_drift[:, 1] == 1) and 0.01 < np.log(rec.wb_drift[:, [0, 2]]).std() < 0.03
+    # the clean twin sees it too (the camera, not the snow): a static camera's frames change
+    frames = list(Recording(resolve_spec({**spec, "duration_s": 3.0})).frames(0, 30))
+    m = np.array([f.clean.reshape(-1, 3).astype(float).mean(0) for f in frames])
+    assert m[:, 1].max() - m[:, 1].min() > 1.0
+    steady = list(Recording(resolve_spec({**spec, "duration_s": 3.0, "sensor": {"flicker": 0.0, "exposure_drift": 0.0,
+                                                                              "wb_drift": 0.0}})).frames(0, 30))
+    m0 = np.array([f.clean.reshape(-1, 3).astype(float).mean(0) for f in steady])
+    assert m0[:, 1].max() - m0[:, 1].min() < 0.3
+
+
+def test_snow_statistics_count_size_and_contrast_of_bright_blobs():
+    from marinesnow.sim.realism import snow_statistics
+
+    rng = np.random.default_rng(2)
+    img = np.full((120, 160, 3), 60, np.uint8) + rng.integers(0, 3, (120, 160, 3)).astype(np.uint8)
+    cv2.circle(img, (30, 30), 3, (120, 120, 120), -1)      # 29 px, +60
+    cv2.rectangle(img, (80, 60), (81, 61), (90, 90, 90), -1)  # 4 px, +30
+    img[100, 140] = 200                                       # 1 px, +140
+    rock = np.zeros((120, 160), np.float32)
+    cv2.circle(rock, (40, 95), 30, 40.0, -1)
+    rock = cv2.GaussianBlur(rock, (0, 0), 1.0)                # a bright boulder (lens-blurred edge): not snow
+    img = np.clip(img + rock[..., None], 0, 255).astype(np.uint8)
+    s = snow_statistics(img, threshold=12)
+    assert s["particles"] == 3
+    assert sorted(s["areas"]) == [1, 4, 29]
+    assert np.allclose(sorted(s["contrast"]), [30, 60, 140], atol=3)
+    # on a rendered frame the blobs the snow adds (snowy minus its clean twin: the seabed's own
+    # bright specks count too, as they would in real footage) are the simulator's particles of
+    # at least that contrast
+    spec = {"width": 320, "height": 180, "duration_s": 0.3, "start_x_m": 34, "snow": {"density_per_m3": 600}}
+    counts = [(snow_statistics(fr.snowy)["particles"] - snow_statistics(fr.clean)["particles"],
+               int((fr.particles[:, 5] >= 12 / 255).sum())) for fr in Recording(resolve_spec(spec)).frames(0, 3)]
+    for added, truth in counts:
+        assert truth > 50 and 0.6 * truth < added < 1.4 * truth, counts
 
 
 def test_gaussian_field_is_standard_normal_and_reproducible():
@@ -381,7 +583,7 @@ def test_depth_agrees_with_the_geometry(survey_frame):
 
 def test_poses_agree_with_the_rendered_motion():
     """Relative rotation from SIFT matches + essential matrix vs the ground-truth poses."""
-    spec = resolve_spec({"duration_s": 1.1, "start_x_m": 6.0, "max_range_m": 7.0, "snow": {"density_per_m3": 20},
+    spec = resolve_spec({"duration_s": 1.1, "start_x_m": 6.0, "max_range_m": 7.0, "snow": {"density_per_m3": 20, "haze_m2": 0.0},
                          "path_seed": 2, "camera": {"wander": {"yaw_deg": 10.0, "pitch_deg": 5.0}}})
     rec = Recording(spec)
     a, b = 0, 10
@@ -442,7 +644,12 @@ def test_demo_config_renders_valid_specs():
     recs = cfg["simulate"]["recordings"]
     assert {"survey_lowsnow", "hover_heavysnow", "eval_heavy", "eval_light"} <= set(recs)
     full = {n: resolve_spec(s, n) for n, s in recs.items()}
-    assert full["survey_lowsnow"]["duration_s"] >= 40 and full["hover_heavysnow"]["duration_s"] >= 20
+    assert full["hover_heavysnow"]["duration_s"] >= 20
+    # the clean clips come from at least three scenes with different waters and seabeds, 40 s or more
+    clean = {c["recording"] for c in cfg["clean_clips"].values()}
+    kinds = {(full[r]["scene"]["seed"], full[r]["scene"]["seabed"], full[r]["water"]["type"]) for r in clean}
+    assert len({k[0] for k in kinds}) >= 3 and len({k[1] for k in kinds}) >= 3 and len({k[2] for k in kinds}) >= 3
+    assert sum(full[r]["duration_s"] for r in clean) >= 40
     assert full["hover_heavysnow"]["path"] == "hover"
     for name in ("eval_heavy", "eval_light"):
         e = full[name]

@@ -142,6 +142,15 @@ properties:
             max_range_m: {type: number, exclusiveMinimum: 0, description: "z-depth beyond which rays count as open water (default 9)"}
             exposure_s: {type: number, exclusiveMinimum: 0, description: "shutter time: the motion blur of the snow (default 0.02)"}
             optional: {type: boolean, description: "true: 'marinesnow simulate' renders it only when named with --only (default false)"}
+            delivery:
+              type: object
+              additionalProperties: false
+              description: >-
+                video.mp4, the snowy recording as ROV footage is delivered (H.264 yuv420p in MP4),
+                beside the lossless video.mkv; the clean twin and the ground truth stay lossless
+              properties:
+                crf: {type: integer, minimum: 0, maximum: 51, description: "x264 constant rate factor (default 23)"}
+                gop: {type: integer, minimum: 1, description: "keyframe interval in frames (default 25)"}
             camera:
               type: object
               additionalProperties: false
@@ -178,6 +187,11 @@ properties:
               description: the seabed, pipeline, cable and jacket (one scene per seed; recordings share it)
               properties:
                 seed: {type: integer, minimum: 0, description: "scene seed (default 0)"}
+                seabed:
+                  enum: [sand, mud, rock, vegetation]
+                  description: >-
+                    the seabed's kind (default sand): its palette and relief, and the defaults of
+                    ripples and rocks (marinesnow.sim.presets.SEABEDS; keys given here win)
                 grid_m: {type: number, exclusiveMinimum: 0, description: "heightfield grid spacing (default 0.02)"}
                 pipeline:
                   type: object
@@ -220,6 +234,11 @@ properties:
               type: object
               additionalProperties: false
               properties:
+                type:
+                  enum: [coastal, oceanic, turbid]
+                  description: >-
+                    the water's kind, the defaults of the keys below (marinesnow.sim.presets.WATERS;
+                    keys given here win): coastal green (default), clear blue oceanic, brown turbid
                 attenuation_per_m: {type: array, items: {type: number}, minItems: 3, maxItems: 3, description: "beam attenuation (R, G, B) per metre, red largest (default [0.6, 0.26, 0.3])"}
                 backscatter_per_m: {type: array, items: {type: number}, minItems: 3, maxItems: 3, description: "scattering coefficient (R, G, B) per metre: the veil (default [0.015, 0.03, 0.03])"}
                 phase_g: {type: number, minimum: 0, exclusiveMaximum: 1, description: "Henyey-Greenstein asymmetry (default 0.8)"}
@@ -252,6 +271,10 @@ properties:
                 noise_read: {type: number, minimum: 0, description: "noise floor (std), display scale"}
                 flicker: {type: number, minimum: 0, description: "relative std of the lamps' exposure flicker (default 0.008)"}
                 flicker_tau_s: {type: number, exclusiveMinimum: 0}
+                exposure_drift: {type: number, minimum: 0, description: "auto-exposure hunting: relative std of the exposure, a damped swing (default 0.04)"}
+                exposure_drift_tau_s: {type: number, exclusiveMinimum: 0, description: "damping time of the auto-exposure's swings (period twice that) (default 2)"}
+                wb_drift: {type: number, minimum: 0, description: "white balance drift: relative std of the red and blue gains (default 0.015)"}
+                wb_drift_tau_s: {type: number, exclusiveMinimum: 0, description: "correlation time of the white balance drift (default 5)"}
             snow:
               type: object
               additionalProperties: false
@@ -283,6 +306,38 @@ properties:
                 near_m: {type: number, minimum: 0, description: "no particle closer than this (the port)"}
                 visible_threshold: {type: number, minimum: 0, description: "display contrast (0-1) from which a particle counts as visible in snow.npz (default 0.012)"}
                 rim: {type: number, minimum: 0, description: "bokeh rim brightening of defocused discs"}
+                haze_m2:
+                  type: number
+                  minimum: 0
+                  description: >-
+                    the snow's fine, unresolved material: scattering coefficient (1/m) it adds per
+                    particle per cubic metre, so the lamps' backscatter cone brightens with the
+                    density and its gusts; in the clean twin too (it is turbidity, not removable particles) (default 4e-5: 0.024/m at 600/m^3)
+                shape:
+                  type: object
+                  additionalProperties: false
+                  description: >-
+                    outlines and translucency: each particle an ellipse of its own aspect and
+                    orientation with an irregular (lumpy) edge, rounded by defocus; a few fibres
+                  properties:
+                    aspect_sigma: {type: number, minimum: 0, description: "flocs' length/width = exp(|N(0, sigma)|) (default 0.35)"}
+                    fibre_fraction: {type: number, minimum: 0, maximum: 1, description: "fraction of fibres and chains (default 0.06)"}
+                    fibre_aspect: {type: number, minimum: 1, description: "fibres' largest length/width (default 6)"}
+                    lumpiness: {type: number, minimum: 0, description: "irregularity of the outline (default 0.25)"}
+                    opacity_min: {type: number, minimum: 0, maximum: 1, description: "opacity uniform in [opacity_min, 1] (default 0.4)"}
+                gusts:
+                  type: object
+                  additionalProperties: false
+                  description: >-
+                    snow density that changes over seconds: a log-normal factor in time (gusts) times
+                    one in space (patches that drift with the water), both of mean 1, so
+                    density_per_m3 stays the mean; log_std 0 and patchiness 0 give steady snow
+                  properties:
+                    seed: {type: integer, minimum: 0, description: "the gusts' own seed, so that snow.seed changes the particles alone, not the haze of the clean twin (default 0)"}
+                    log_std: {type: number, minimum: 0, description: "spread of log density over time (default 0.35; 0.5 moves the count ~3x over 20 s)"}
+                    tau_s: {type: number, exclusiveMinimum: 0, description: "correlation time of the gusts (default 3)"}
+                    patchiness: {type: number, minimum: 0, description: "spread of log density in space (default 0.25)"}
+                    patch_m: {type: number, exclusiveMinimum: 0, description: "size of the patches (default 2)"}
 
   recordings:
     type: object
