@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
@@ -203,3 +205,69 @@ def test_subvo_ground_truth_reader(tmp_path):
     (tmp_path / "bad.csv").write_text("a,b,c\n1,2,3\n")
     with pytest.raises(UserError, match="bad.csv"):
         tj.read_trajectory(tmp_path / "bad.csv", fps=1)
+
+
+# --------------------------------------------------------------------------- against the libraries
+
+
+def test_psnr_and_ssim_are_scikit_images():
+    from skimage.metrics import peak_signal_noise_ratio, structural_similarity
+
+    rng = np.random.default_rng(7)
+    for shape in ((37, 52), (40, 61, 3)):
+        x = rng.integers(0, 256, shape, dtype=np.uint8)
+        y = np.clip(x + rng.normal(0, 15, shape), 0, 255).astype(np.uint8)
+        want = structural_similarity(y, x, data_range=255, gaussian_weights=True, sigma=1.5,
+                                     use_sample_covariance=False, channel_axis=-1 if len(shape) == 3 else None)
+        assert gt.ssim(y, x) == pytest.approx(want, abs=1e-12)
+        assert gt.psnr(y, x) == pytest.approx(peak_signal_noise_ratio(x, y, data_range=255), abs=1e-12)
+    # and scikit-image's is the textbook SSIM (the slow reference above), to float rounding
+    assert gt.ssim(y[..., 0], x[..., 0]) == pytest.approx(_ssim_reference(y[..., 0], x[..., 0]), abs=1e-9)
+
+
+def _evo_pair(rng, n=60):
+    from evo.core.trajectory import PosePath3D
+
+    poses = _trajectory(n, rng)
+    s = _random_sim3(rng)
+    est = s.apply_poses(poses)  # an estimate in another frame and scale ...
+    est[:, :3, 3] += rng.normal(0, 0.05, (n, 3))  # ... with noise
+    return poses, est, PosePath3D(poses_se3=list(poses)), PosePath3D(poses_se3=list(est))
+
+
+@pytest.mark.parametrize("options", [dict(align=True, correct_scale=True), dict(align=True, correct_scale=False),
+                                     dict(align=True, correct_scale=True, n_to_align=20),
+                                     dict(align=False, align_origin=True), dict(align=False)])
+def test_ate_is_evo_ape(options):
+    from evo.core.metrics import PoseRelation
+    from evo.main_ape import ape
+
+    poses, est, ref_path, est_path = _evo_pair(np.random.default_rng(3))
+    want = ape(ref_path, est_path, PoseRelation.translation_part, **options).stats
+    # the positions alone, except for align_origin, which moves the first pose (orientation too)
+    e, g = (est, poses) if options.get("align_origin") else (est[:, :3, 3], poses[:, :3, 3])
+    res = gt.ate(e, g, with_scale=options.get("correct_scale", False),
+                 align=options["align"], n_to_align=options.get("n_to_align", -1),
+                 align_origin=options.get("align_origin", False))
+    for key in ("rmse", "mean", "median", "max"):
+        assert res[key] == pytest.approx(want[key], rel=1e-9, abs=1e-12), key
+    assert res["rmse"] > 1e-3  # the noise: nothing trivially zero
+
+
+def test_rpe_is_evo_rpe():
+    from evo.core.metrics import PoseRelation, Unit
+    from evo.core.trajectory import PosePath3D
+    from evo.main_rpe import rpe
+
+    poses, est, ref_path, _ = _evo_pair(np.random.default_rng(4))
+    est[:, :3, :3] = est[:, :3, :3] @ Rotation.from_rotvec(np.random.default_rng(5).normal(0, 0.02, (60, 3))).as_matrix()
+    est_path = PosePath3D(poses_se3=list(est))
+    for delta in (1, 3):
+        kw = dict(delta=delta, delta_unit=Unit.frames, all_pairs=True)
+        # main_rpe trims the trajectories it is given to the pairs it used: a fresh copy each
+        want_t = rpe(copy.deepcopy(ref_path), copy.deepcopy(est_path), PoseRelation.translation_part, **kw).stats
+        want_r = rpe(copy.deepcopy(ref_path), copy.deepcopy(est_path), PoseRelation.rotation_angle_deg, **kw).stats
+        res = gt.rpe(est, poses, delta=delta)
+        assert res["trans_rmse"] == pytest.approx(want_t["rmse"], rel=1e-9)
+        assert res["rot_rmse_deg"] == pytest.approx(want_r["rmse"], rel=1e-9)
+        assert res["rot_rmse_deg"] > 0.1

@@ -2,14 +2,13 @@
 
 Pure kernels on arrays, no I/O.
 
-* :func:`psnr`, :func:`ssim` — images ``(H, W)`` or ``(H, W, C)``, any dtype, on a given
-  ``data_range`` (255 for uint8). SSIM is Wang et al. (2004) with an 11-tap Gaussian window
-  (sigma 1.5), K1 = 0.01, K2 = 0.03, averaged over the channels and over the pixels whose
-  window lies inside the image: the same numbers as scikit-image's
-  ``structural_similarity(gaussian_weights=True, sigma=1.5, use_sample_covariance=False)``.
-* :func:`umeyama` — the least-squares similarity ``dst ≈ s R src + t`` (Umeyama 1991).
-* :func:`ate` — absolute trajectory error after Sim(3) alignment of the positions.
-* :func:`rpe` — relative pose error over a fixed frame offset.
+* :func:`psnr`, :func:`ssim` — scikit-image's, on images ``(H, W)`` or ``(H, W, C)``, any
+  dtype, on a given ``data_range`` (255 for uint8). SSIM is Wang et al. (2004) with an 11-tap
+  Gaussian window (sigma 1.5), K1 = 0.01, K2 = 0.03, averaged over the channels and over the
+  pixels whose window lies inside the image.
+* :func:`umeyama` — the least-squares similarity ``dst ≈ s R src + t`` (evo's Umeyama 1991).
+* :func:`ate` — absolute trajectory error after Sim(3) alignment of the positions (evo's APE).
+* :func:`rpe` — relative pose error over a fixed frame offset (evo's RPE).
 * :func:`cloud_accuracy_completeness`, :func:`depth_agreement` — a dense cloud against the
   true surface (points, or depth maps with their cameras).
 
@@ -22,60 +21,41 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 
 # --------------------------------------------------------------------------- pixels
 
 
 def psnr(img: np.ndarray, ref: np.ndarray, data_range: float = 255.0) -> float:
-    """Peak signal-to-noise ratio in dB; ``inf`` for identical images."""
+    """Peak signal-to-noise ratio in dB (scikit-image's); ``inf`` for identical images."""
+    from skimage.metrics import peak_signal_noise_ratio
+
     if img.shape != ref.shape:
         raise ValueError(f"shapes differ: {img.shape} vs {ref.shape}")
-    mse = float(np.mean((img.astype(np.float64) - ref.astype(np.float64)) ** 2))
-    if mse == 0.0:
-        return float("inf")
-    return float(10.0 * np.log10(data_range**2 / mse))
+    with np.errstate(divide="ignore"):  # identical images: MSE 0, PSNR inf (no warning)
+        return float(peak_signal_noise_ratio(ref, img, data_range=data_range))
 
 
 SSIM_SIGMA = 1.5
-SSIM_RADIUS = 5  # int(3.5 * sigma + 0.5): the truncation scikit-image uses
-
-
-def ssim_map(img: np.ndarray, ref: np.ndarray, data_range: float = 255.0) -> np.ndarray:
-    """Per-pixel SSIM of ``(H, W)`` or ``(H, W, C)`` images, float32, same shape.
-
-    Gaussian-weighted local statistics (population covariance), computed in float32 on all
-    channels at once (cv2 filters multi-channel images in one pass; 0.19 → 0.08 s for a
-    640×360 RGB frame). The float32 cancellation in ``E[x²] − E[x]²`` is below 0.01 grey
-    level², far under C2 = 58.5, so SSIM agrees with a float64 reference to ~1e-6.
-    Values within ``SSIM_RADIUS`` of the border use a reflected window; :func:`ssim`
-    leaves them out.
-    """
-    x = img.astype(np.float32)
-    y = ref.astype(np.float32)
-    k = 2 * SSIM_RADIUS + 1
-
-    def blur(a):
-        return cv2.GaussianBlur(a, (k, k), SSIM_SIGMA, borderType=cv2.BORDER_REFLECT)
-
-    mx, my = blur(x), blur(y)
-    vx = blur(x * x) - mx * mx
-    vy = blur(y * y) - my * my
-    cxy = blur(x * y) - mx * my
-    c1 = np.float32((0.01 * data_range) ** 2)
-    c2 = np.float32((0.03 * data_range) ** 2)
-    return ((2 * mx * my + c1) * (2 * cxy + c2)) / ((mx * mx + my * my + c1) * (vx + vy + c2))
+SSIM_RADIUS = 5  # int(3.5 * sigma + 0.5): scikit-image's truncation of the Gaussian window
 
 
 def ssim(img: np.ndarray, ref: np.ndarray, data_range: float = 255.0) -> float:
-    """Mean SSIM of ``(H, W)`` or ``(H, W, C)`` images (channels averaged); 1 for identical."""
+    """Mean SSIM of ``(H, W)`` or ``(H, W, C)`` images (channels averaged); 1 for identical.
+
+    scikit-image's ``structural_similarity`` with the settings of Wang et al. (2004), the ones
+    restoration papers report: Gaussian window sigma 1.5, population covariance, K1 0.01,
+    K2 0.03, the mean over the pixels whose window lies inside the image.
+    """
+    from skimage.metrics import structural_similarity
+
     if img.shape != ref.shape:
         raise ValueError(f"shapes differ: {img.shape} vs {ref.shape}")
     if min(img.shape[:2]) <= 2 * SSIM_RADIUS:
         raise ValueError(f"image {img.shape[:2]} is too small for an {2 * SSIM_RADIUS + 1}-pixel SSIM window")
-    r = SSIM_RADIUS
-    return float(ssim_map(img, ref, data_range)[r:-r, r:-r].mean(dtype=np.float64))
+    return float(structural_similarity(
+        img.astype(np.float64), ref.astype(np.float64), data_range=data_range, gaussian_weights=True,
+        sigma=SSIM_SIGMA, use_sample_covariance=False, channel_axis=-1 if img.ndim == 3 else None))
 
 
 # --------------------------------------------------------------------------- trajectories
@@ -110,84 +90,105 @@ class Sim3:
 def umeyama(src: np.ndarray, dst: np.ndarray, with_scale: bool = True) -> Sim3:
     """Least-squares similarity mapping ``src`` ``(N, D)`` onto ``dst`` ``(N, D)`` (D = 2 or 3).
 
-    Umeyama (1991), with the reflection fix. Needs ``N >= 2`` non-coincident points
-    (a rotation about the line through collinear points is then arbitrary, which does not
-    change the residuals). ``with_scale=False`` gives the rigid SE(3) fit.
+    evo's ``umeyama_alignment`` (Umeyama 1991, with the reflection fix). Needs ``N >= 2``
+    non-coincident points (a rotation about the line through collinear points is then
+    arbitrary, which does not change the residuals). ``with_scale=False``: the rigid fit.
     """
+    from evo.core.geometry import umeyama_alignment
+
     src = np.asarray(src, dtype=np.float64)
     dst = np.asarray(dst, dtype=np.float64)
     if src.shape != dst.shape or src.ndim != 2 or src.shape[0] < 2:
         raise ValueError(f"need two (N>=2, D) arrays of the same shape, got {src.shape} and {dst.shape}")
-    n, d = src.shape
-    mu_s, mu_d = src.mean(0), dst.mean(0)
-    xs, xd = src - mu_s, dst - mu_d
-    var_s = float((xs**2).sum() / n)
-    if var_s <= 1e-300:
+    if float(((src - src.mean(0)) ** 2).sum()) <= 1e-300:
         raise ValueError("the source points coincide: no similarity can be estimated")
-    cov = xd.T @ xs / n
-    u, sig, vt = np.linalg.svd(cov)
-    s_fix = np.eye(d)
-    if np.linalg.det(u) * np.linalg.det(vt) < 0:
-        s_fix[-1, -1] = -1.0
-    rot = u @ s_fix @ vt
-    scale = float(np.trace(np.diag(sig) @ s_fix) / var_s) if with_scale else 1.0
-    trans = mu_d - scale * rot @ mu_s
-    return Sim3(scale, rot, trans)
+    rot, trans, scale = umeyama_alignment(src.T, dst.T, with_scale)
+    return Sim3(float(scale), rot, trans)
 
 
-def ate(est: np.ndarray, gt: np.ndarray, with_scale: bool = True) -> dict:
-    """Absolute trajectory error of positions ``est`` against ``gt`` (both ``(N, 3)``).
+def evo_path(traj: np.ndarray):
+    """An evo ``PosePath3D`` of ``(N, 4, 4)`` camera-to-world poses, or of ``(N, 3)`` positions
+    (identity orientations: only the translation metrics are meaningful then)."""
+    from evo.core.trajectory import PosePath3D
 
-    ``est`` is first aligned to ``gt`` by the Sim(3) (or SE(3)) Umeyama fit; the errors
-    are the distances of matching positions after that, in ``gt``'s units. Returns
-    ``rmse``, ``mean``, ``median``, ``max``, ``n`` and the alignment ``sim3``.
+    traj = np.asarray(traj, dtype=np.float64)
+    if traj.ndim == 3:
+        return PosePath3D(poses_se3=list(traj))
+    quat = np.tile([1.0, 0.0, 0.0, 0.0], (len(traj), 1))
+    return PosePath3D(positions_xyz=traj, orientations_quat_wxyz=quat)
+
+
+def ate(est: np.ndarray, gt: np.ndarray, with_scale: bool = True, *, align: bool = True, n_to_align: int = -1,
+        align_origin: bool = False) -> dict:
+    """Absolute trajectory error of positions ``est`` against ``gt`` (both ``(N, 3)``, or both
+    ``(N, 4, 4)`` poses): evo's APE on the translation part, as ``evo_ape --align --correct_scale``
+    gives it.
+
+    ``est`` is first aligned to ``gt`` by evo's Umeyama fit — Sim(3), or SE(3) without
+    ``with_scale``, on the first ``n_to_align`` positions (-1: all; ``evo_ape --n_to_align``);
+    ``align=False`` leaves it as it is, or with ``align_origin`` moves its first pose onto
+    ``gt``'s (``--align_origin``). The errors are the distances of matching positions after
+    that, in ``gt``'s units. Returns ``rmse``, ``mean``, ``median``, ``max``, ``n``, the
+    per-position ``errors`` and the alignment ``sim3``.
     """
-    align = umeyama(est, gt, with_scale)
-    err = np.linalg.norm(align.apply(est) - gt, axis=1)
-    return {"rmse": float(np.sqrt(np.mean(err**2))), "mean": float(err.mean()),
-            "median": float(np.median(err)), "max": float(err.max()), "n": int(len(err)),
-            "errors": err, "sim3": align}
+    from evo.core.metrics import APE, PoseRelation, StatisticsType
 
-
-def _rotation_angle_deg(r: np.ndarray) -> np.ndarray:
-    c = (np.trace(r, axis1=-2, axis2=-1) - 1.0) / 2.0
-    return np.degrees(np.arccos(np.clip(c, -1.0, 1.0)))
+    e, g = evo_path(est), evo_path(gt)
+    if e.num_poses != g.num_poses:
+        raise ValueError(f"{e.num_poses} estimated positions against {g.num_poses} true ones")
+    if align:
+        fit = slice(None) if n_to_align < 0 else slice(n_to_align)
+        umeyama(e.positions_xyz[fit], g.positions_xyz[fit], with_scale)  # one clear error for a degenerate fit
+        rot, trans, scale = e.align(g, correct_scale=with_scale, n=n_to_align)
+        sim3 = Sim3(float(scale), rot, trans)
+    else:
+        sim3 = Sim3(1.0, np.eye(3), np.zeros(3))
+        if align_origin:
+            m = e.align_origin(g)
+            sim3 = Sim3(1.0, m[:3, :3], m[:3, 3])
+    ape = APE(PoseRelation.translation_part)
+    ape.process_data((g, e))
+    stat = ape.get_statistic
+    return {"rmse": stat(StatisticsType.rmse), "mean": stat(StatisticsType.mean),
+            "median": stat(StatisticsType.median), "max": stat(StatisticsType.max), "n": int(len(ape.error)),
+            "errors": np.asarray(ape.error), "sim3": sim3}
 
 
 def rpe(est: np.ndarray, gt: np.ndarray, delta: int = 1, scale: float = 1.0) -> dict:
-    """Relative pose error over ``delta`` frames (Sturm et al. 2012, TUM benchmark).
+    """Relative pose error over ``delta`` frames (Sturm et al. 2012): evo's RPE over every pair
+    ``(i, i + delta)`` (``evo_rpe --delta D --delta_unit f --all_pairs``).
 
     ``est``, ``gt``: ``(N, 4, 4)`` camera-to-world poses, or ``(N, 3)`` positions when
     there are no orientations (SUBVO). ``scale`` multiplies the estimated translations
     (the Sim(3) scale from :func:`ate`, so that a monocular trajectory is compared in
-    ``gt``'s units). With poses, the error of pair ``(i, i+delta)`` is
-    ``E = (G_i^-1 G_j)^-1 (P_i^-1 P_j)``: translation ``|t(E)|`` and rotation angle of
-    ``E`` in degrees. With positions, the translation error is the length of the
-    difference of the displacement vectors after rotating ``est`` into ``gt``'s frame, so
-    pass positions already aligned by :func:`ate` (``scale`` is then 1).
+    ``gt``'s units). The error of pair ``(i, j)`` is ``E = (G_i^-1 G_j)^-1 (P_i^-1 P_j)``:
+    translation ``|t(E)|`` and the rotation angle of ``E`` in degrees. With positions, that
+    is the length of the difference of the displacement vectors, so pass positions already
+    aligned by :func:`ate` (``scale`` is then 1); the rotation error is NaN.
     """
+    from evo.core.metrics import RPE, PoseRelation, StatisticsType, Unit
+
     est = np.asarray(est, dtype=np.float64)
     gt = np.asarray(gt, dtype=np.float64)
     if est.shape != gt.shape:
         raise ValueError(f"shapes differ: {est.shape} vs {gt.shape}")
-    n = est.shape[0]
-    if n <= delta:
+    if est.shape[0] <= delta:
         return {"trans_rmse": float("nan"), "rot_rmse_deg": float("nan"), "n": 0}
-    if est.ndim == 2:
-        d_est = (est[delta:] - est[:-delta]) * scale
-        d_gt = gt[delta:] - gt[:-delta]
-        te = np.linalg.norm(d_est - d_gt, axis=1)
-        return {"trans_rmse": float(np.sqrt(np.mean(te**2))), "trans_mean": float(te.mean()),
-                "rot_rmse_deg": float("nan"), "n": int(len(te))}
-    e = est.copy()
-    e[:, :3, 3] *= scale
-    rel_e = np.linalg.inv(e[:-delta]) @ e[delta:]
-    rel_g = np.linalg.inv(gt[:-delta]) @ gt[delta:]
-    err = np.linalg.inv(rel_g) @ rel_e
-    te = np.linalg.norm(err[:, :3, 3], axis=1)
-    re = _rotation_angle_deg(err[:, :3, :3])
-    return {"trans_rmse": float(np.sqrt(np.mean(te**2))), "trans_mean": float(te.mean()),
-            "rot_rmse_deg": float(np.sqrt(np.mean(re**2))), "n": int(len(te))}
+    e, g = evo_path(est), evo_path(gt)
+    if scale != 1.0:
+        e.scale(scale)
+
+    def run(relation):
+        m = RPE(relation, delta=delta, delta_unit=Unit.frames, all_pairs=True)
+        m.process_data((g, e))
+        return m
+
+    t = run(PoseRelation.translation_part)
+    out = {"trans_rmse": t.get_statistic(StatisticsType.rmse), "trans_mean": t.get_statistic(StatisticsType.mean),
+           "rot_rmse_deg": float("nan"), "n": int(len(t.error))}
+    if est.ndim == 3:
+        out["rot_rmse_deg"] = run(PoseRelation.rotation_angle_deg).get_statistic(StatisticsType.rmse)
+    return out
 
 
 def align_poses(est: np.ndarray, gt: np.ndarray) -> Sim3:
