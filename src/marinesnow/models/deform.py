@@ -116,28 +116,31 @@ def deform_conv2d_torch(input, offset, weight, bias=None, stride=1, padding=0, d
     need_grad = torch.is_grad_enabled() and any(
         t is not None and t.requires_grad for t in (input, offset, weight, bias, mask))
     if need_grad:
-        grid = torch.stack([torch.add(base[c], off[:, :, :, c], alpha=scale[c]) for c in (0, 1)], dim=-1)
+        # unbind/split, not indexing: the backward of one unbind is one stack, that of each index
+        # or slice a zero-filled full-size gradient (measured: a third of the training step's DCN time)
+        grid = torch.stack([torch.add(b, o, alpha=a) for b, o, a in zip(base, off.unbind(3), scale)], dim=-1)
     else:  # written in place: two passes whose inner loop runs along a row (not along the pair)
         grid = torch.empty((B, G, K, oh, ow, 2), device=dev, dtype=dt)
         for c in (0, 1):
             torch.add(base[c], off[:, :, :, c], alpha=scale[c], out=grid[..., c])
-    m = None if mask is None else mask.to(dt).reshape(B, G, 1, K, P)
+    masks = None if mask is None else mask.to(dt).reshape(B, G, 1, K, P).unbind(1)
+    grids, inputs = grid.unbind(1), xt.split(Cgo, dim=1)
 
     def columns(g):  # (B, C/G, K, P): the group's channels sampled at its taps, masked
-        cols = F.grid_sample(xt[:, g * Cgo:(g + 1) * Cgo], grid[:, g].reshape(B, K * oh, ow, 2),
+        cols = F.grid_sample(inputs[g], grids[g].reshape(B, K * oh, ow, 2),
                              mode="bilinear", padding_mode="zeros", align_corners=True)
         cols = cols.view(B, Cgo, K, P)
-        if m is not None:
-            cols = cols * m[:, g] if need_grad else cols.mul_(m[:, g])
+        if masks is not None:
+            cols = cols * masks[g] if need_grad else cols.mul_(masks[g])
         return cols
 
     if groups == 1:
         # out[b, p, o] = bias[o] + Σ_g cols_g[b, (c, k), p] · weight[o, (g, c), k]
-        w = weight.reshape(cout, G, Cgo * K)
+        w = weight.reshape(cout, G, Cgo * K).unbind(1)
         out = (bias.to(dt).view(1, 1, cout) if bias is not None else torch.zeros((), device=dev, dtype=dt)
                ).expand(B, P, cout)
         for g in range(G):
-            cols, wg = columns(g).reshape(B, Cgo * K, P).transpose(1, 2), w[:, g].t().expand(B, Cgo * K, cout)
+            cols, wg = columns(g).reshape(B, Cgo * K, P).transpose(1, 2), w[g].t().expand(B, Cgo * K, cout)
             out = out.baddbmm_(cols, wg) if g and not need_grad else torch.baddbmm(out, cols, wg)
         return out.view(B, oh, ow, cout).permute(0, 3, 1, 2)
     # grouped convolution: all columns, then (B, groups, C/groups · K, P) against
@@ -264,7 +267,8 @@ class ModulatedDeformConv2d(nn.Module):
         # was measured ~7% slower end to end: the matmul then needs a permuted copy.
         o = self.conv_offset(guide.contiguous())
         n = self.groups * self.weight.shape[2] * self.weight.shape[3]
-        offset, mask = o[:, : 2 * n], torch.sigmoid(o[:, 2 * n:])
+        offset, mask = o.split([2 * n, n], dim=1)  # split, not slices: see deform_conv2d_torch
+        mask = torch.sigmoid(mask)
         return deform_conv2d(x, offset, self.weight, self.bias, self.stride, self.padding, self.dilation, mask)
 
 
