@@ -9,7 +9,8 @@ Side by side in one run, alternating the two sides, a fresh process per measurem
 * **enhance**: the model method (each side's ``model_method``, its own demo config's ``bvimamba``
   tile, overlap and batch; one checkpoint for both) over consecutive windows of a generated clip
   at 640×360 and 2048×1080, with each frame's features cached as in a real run; frames per CPU
-  second and per wall second, after the first ``T`` windows (warm-up).
+  second and per wall second, after the first ``T // 2 + 1`` windows (warm-up: from then on each window brings one
+  new frame, as everywhere in a video but its first frames).
 
 The peer is ``--peer DIR`` (a checkout with ``src/``), else a ``git worktree`` of ``--peer-rev``
 (default ``HEAD~1``... set it to the landed commit) made in a temporary folder and removed after.
@@ -79,7 +80,7 @@ else:
     n = method.window + job["frames"]
     frames = [(rng.random((h, w, 3)) * 255).astype(np.uint8) for _ in range(n)]
     it = windows(iter(frames), method.window, indices=True)
-    for _ in range(method.window):  # warm-up: fills the feature cache as a running video has it
+    for _ in range(method.window // 2 + 1):  # warm-up: from then on one new frame per window, as in a video
         idx, win = next(it)
         method(win, idx)
     c0, w0 = cpu(), time.perf_counter()

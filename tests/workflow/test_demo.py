@@ -52,8 +52,9 @@ def test_demo_report_answers_at_a_glance_in_chromium(demo, chromium):
 
 
 def test_demo_model_tiled_equals_untiled(demo, one_torch_thread):
-    """The trained model, tile by tile as the demo config runs it, on a real 640x360 window
-    (larger than one tile): within 1e-4 of one untiled pass, i.e. no seams."""
+    """The trained model, tile by tile with the tile and overlap that larger frames get (the
+    schema's defaults; the demo's 640x360 frames are one tile), on a real 640x360 window (larger
+    than one such tile): within 1e-4 of one untiled pass, i.e. no seams."""
     import torch
     import yaml
 
