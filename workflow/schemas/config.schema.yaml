@@ -704,6 +704,8 @@ properties:
         default: {}
         additionalProperties: false
         properties:
+          ate_correct_scale: {type: boolean, default: true, description: "ATE after evo's Sim(3) Umeyama alignment (evo_ape --align --correct_scale); false: SE(3), for a trajectory in metric scale"}
+          ate_n_to_align: {type: integer, anyOf: [{const: -1}, {minimum: 2}], default: -1, description: "align on the first n (>= 2) poses only (evo_ape --n_to_align); -1: all"}
           rpe_delta: {type: integer, minimum: 1, default: 1, description: RPE offset in SfM images}
           cloud_tolerance: {type: number, exclusiveMinimum: 0, default: 0.02, description: "accuracy/completeness distance, fraction of the median true depth"}
           depth_tolerance: {type: number, exclusiveMinimum: 0, default: 0.02, description: relative depth error for 'dense_within_depth_tol'}

@@ -46,10 +46,13 @@ log = logging.getLogger("marinesnow.metrics")
 
 @dataclass(frozen=True)
 class GroundTruthOptions:
-    """Config ``metrics.groundtruth``: RPE frame offset (in SfM images), the cloud tolerance and
-    the depth tolerance (both relative to the median true depth), and the pixel stride of the
-    reference cloud back-projected from the true depth maps."""
+    """Config ``metrics.groundtruth``: evo's ATE alignment (``ate_correct_scale``: Sim(3), else
+    SE(3); ``ate_n_to_align``: fit on the first n poses, -1 all), RPE frame offset (in SfM images),
+    the cloud and depth tolerances (relative to the median true depth), and the pixel stride of
+    the reference cloud back-projected from the true depth maps."""
 
+    ate_correct_scale: bool = True
+    ate_n_to_align: int = -1
     rpe_delta: int = 1
     cloud_tolerance: float = 0.02
     depth_tolerance: float = 0.02
@@ -356,7 +359,7 @@ def _ground_truth_metrics(images, frames, rec, points, gt: GroundTruth, opts: Gr
         if len(reg) >= 3:
             g = gt.trajectory.select(reg)
             est = np.stack([rec.poses[f] for f in reg])
-            res = gt_mod.ate(est[:, :3, 3], g.positions)
+            res = gt_mod.ate(est[:, :3, 3], g.positions, opts.ate_correct_scale, n_to_align=opts.ate_n_to_align)
             m["ate_rmse"], m["ate_median"], m["ate_max"] = res["rmse"], res["median"], res["max"]
             m["ate_scale"] = res["sim3"].scale
             if g.rotations is not None:
