@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # The prepared GPU check: one table of what only a CUDA machine can show.
 #
+#   0. which deformable kernel runs; torchvision's against ours (time, difference) where it imports
 #   1. the mamba_ssm selective-scan back end against the chunked one (outputs and gradients)
 #   2. the paper preset's training step at 512x512 with AMP (bf16), samples/s
 #   3. model enhancement at 2048x1080 (paper preset, the demo config's tile/overlap), frames/s
@@ -31,6 +32,25 @@ dev = torch.device("cuda" if cuda else "cpu")
 print(f"torch {torch.__version__}, device {torch.cuda.get_device_name(0) if cuda else 'cpu (no CUDA: CPU-only mode)'}")
 from marinesnow.models import deform
 row("deformable conv kernel", deform.backend())
+if deform._TV is not None:  # ours against torchvision's, the paper preset's full-resolution DCN
+    gen = torch.Generator().manual_seed(0)
+    x, off = torch.randn(1, 16, 512, 512, generator=gen), torch.randn(1, 144, 512, 512, generator=gen) * 1.5
+    mask, w = torch.rand(1, 72, 512, 512, generator=gen), torch.randn(16, 16, 3, 3, generator=gen)
+    x, off, mask, w = (t.to(dev) for t in (x, off, mask, w))
+    def timed(fn):
+        fn(); torch.cuda.synchronize() if cuda else None
+        t0 = time.perf_counter()
+        for _ in range(5):
+            out = fn()
+        torch.cuda.synchronize() if cuda else None
+        return (time.perf_counter() - t0) / 5, out
+    with torch.inference_mode():
+        t_tv, y_tv = timed(lambda: deform._TV(x, off, w, padding=1, mask=mask))
+        t_ours, y_ours = timed(lambda: deform.deform_conv2d_torch(x, off, w, None, 1, 1, 1, mask))
+    row("DCN 16ch 512² (8 groups): torchvision vs ours", f"{t_tv * 1e3:.1f} ms vs {t_ours * 1e3:.1f} ms",
+        f"(max diff {(y_tv - y_ours).abs().max().item():.1e})")
+else:
+    row("DCN torchvision vs ours", "SKIP", "(torchvision does not import beside this torch)")
 
 # 1. scan back ends --------------------------------------------------------------------
 from marinesnow.models.scan import available_backends, selective_scan
