@@ -13,7 +13,7 @@ Side by side in one run, alternating the two sides, a fresh process per measurem
   new frame, as everywhere in a video but its first frames).
 
 The peer is ``--peer DIR`` (a checkout with ``src/``), else a ``git worktree`` of ``--peer-rev``
-(default ``HEAD~1``... set it to the landed commit) made in a temporary folder and removed after.
+(default ``HEAD~1``; name the landed commit to compare with) made in a temporary folder and removed after.
 ``--threads`` torch threads per process (default 1, so per-CPU-second figures are what one core
 gives and the two sides never oversubscribe the machine). Prints one line per figure last:
 this checkout's median, the peer's median, the ratio.
@@ -45,18 +45,12 @@ cpu = lambda: sum(resource.getrusage(resource.RUSAGE_SELF)[:2])
 torch.manual_seed(0)
 if job["what"] == "train":
     from marinesnow.models.bvimamba import build_model
-    try:
-        from marinesnow.train.loop import train_step  # this checkout's own step, where it has one
-    except ImportError:
-        train_step = None
     model = build_model(job["preset"]).train()
     opt = torch.optim.Adam(model.parameters(), lr=1e-3)
     B, S = job["batch"], job["crop"]
     x = torch.rand(B, 5, 3, S, S) * 2 - 1
     y = torch.rand(B, 3, S, S) * 2 - 1
-    def step():
-        if train_step is not None:
-            return train_step(model, opt, x, y)
+    def step():  # as train.loop's _step does it on the CPU
         loss = F.l1_loss(model(x).float(), y)
         opt.zero_grad(set_to_none=True); loss.backward(); opt.step()
     step()
