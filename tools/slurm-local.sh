@@ -72,8 +72,11 @@ write_conf() {
   fi
   { echo "$MARK"; cat; } > "$1.tmp"
   chmod "$2" "$1.tmp"
-  mv "$1.tmp" "$1"
+  if cmp -s "$1.tmp" "$1"; then rm "$1.tmp"; else mv "$1.tmp" "$1"; CHANGED=
+RUNNING="$CHANGED $1"; fi
 }
+CHANGED=
+RUNNING=
 
 write_configs() {
   local mem
@@ -106,6 +109,8 @@ AccountingStorageEnforce=associations
 JobAcctGatherType=jobacct_gather/linux
 JobAcctGatherFrequency=5
 JobCompType=jobcomp/none
+# keep sbatch --comment (the Snakemake plugin's rule_NAME_wildcards_...) for sacct -o Comment
+AccountingStoreFlags=job_comment
 # quick turnover for short test jobs
 MinJobAge=30
 KillWait=5
@@ -157,7 +162,7 @@ start_mariadb() {
 start() {
   local name=$1 pid=$2
   shift 2
-  alive "$pid" && return
+  if alive "$pid"; then RUNNING="$RUNNING $name"; return; fi
   say "starting $name"
   rm -f "$STATE/log/$name.log"  # so that a fatal line in it is this start's
   "$@" || die "$name did not start (see $STATE/log/$name.log)"
@@ -196,6 +201,14 @@ up() {
   start slurmctld "$STATE/run/slurmctld.pid" /usr/sbin/slurmctld
   wait_for "$WAIT_S" slurmctld sh -c 'timeout 10 scontrol ping | grep -q UP'
   start slurmd "$STATE/run/slurmd.pid" /usr/sbin/slurmd
+  # daemons that were already running must read a changed config
+  if [[ $CHANGED == *slurmdbd.conf* && $RUNNING == *slurmdbd* ]]; then
+    die "slurmdbd.conf changed while slurmdbd runs: $0 down, then $0 up"
+  fi
+  if [[ $CHANGED == *slurm.conf* && $RUNNING == *slurmctld* ]]; then
+    say "slurm.conf changed: scontrol reconfigure"
+    timeout 30 scontrol reconfigure >/dev/null || die "scontrol reconfigure failed"
+  fi
   wait_for "$WAIT_S" "node $NODE" sh -c "timeout 10 sinfo -h -n $NODE -o %T | grep -Eqv '^(unknown|not_responding)'"
   if ! node_ready; then  # e.g. down after an unclean stop: it is ours, bring it back
     timeout 10 scontrol update NodeName="$NODE" State=RESUME >/dev/null 2>&1 || true

@@ -20,44 +20,12 @@ from pathlib import Path
 
 import pytest
 import yaml
-from workflow_util import REPO, copy_workflow, planned_jobs, snakemake, write_config
+from workflow_util import REPO, TINY, copy_workflow, planned_jobs, snakemake, write_config
 
 BIN = Path(sys.executable).parent
 PHASES = ["simulate", "clips", "masks", "dataset", "train", "enhance", "metrics", "report"]
 # What a DVC checkout needs beside the workflow files that copy_workflow copies.
 DVC_FILES = ["dvc.yaml", ".dvcignore", ".gitignore", ".dvc/config", ".dvc/plots", "src/marinesnow"]
-
-SIM = {"width": 160, "height": 96, "max_range_m": 6.0, "depth_every": 0}
-CONFIG = {
-    "seed": 0,
-    "simulate": {"out_dir": "resources/demo", "recordings": {
-        "survey": {**SIM, "path": "survey", "duration_s": 3, "start_x_m": 0, "path_seed": 1,
-                   "snow": {"density_per_m3": 40, "seed": 11}},
-        "hover": {**SIM, "path": "hover", "duration_s": 2, "start_x_m": 21,
-                  "camera": {"altitude_m": 1.5, "heading_deg": 25, "pitch_deg": 40},
-                  "snow": {"density_per_m3": 1000, "seed": 12}},
-        "evalrec": {**SIM, "path": "survey", "duration_s": 1.6, "start_x_m": 34, "path_seed": 3, "depth_every": 2,
-                    "snow": {"density_per_m3": 600, "seed": 13}},
-    }},
-    "recordings": {n: {"path": f"resources/demo/{n}/video.mkv"} for n in ("survey", "hover", "evalrec")},
-    "clean_clips": {"ca": {"recording": "survey", "start": 0, "end": 1.5},
-                    "cb": {"recording": "survey", "start": 1.5, "end": 3}},
-    "snow_clips": {"ha": {"recording": "hover", "start": 0, "end": 2, "patches": "auto"}},
-    "eval_sequences": {"ev": {"recording": "evalrec", "start": 0, "end": 1.6}},
-    "clips": {"preview": False},
-    "masks": {"patch_size": [48, 40], "max_patches": 1, "memory_mb": 64,
-              "auto": {"scale": 2, "stride": 8, "max_moving": 0.2, "max_drift": 5.0}},
-    "dataset": {"splits": {"train": {"sequences": 3, "length": 10}, "test": {"sequences": 1, "length": 8}},
-                "holdout": {"clean": ["cb"]}, "augment": {"crop": 32}},
-    "train": {"preset": "tiny", "steps": 2, "epochs": None, "batch_size": 1, "val_every": 2, "val_items": 1,
-              "checkpoint_every": 2, "threads": 1},
-    "enhance": {"methods": {"none": {}, "median_spatial": {"k": 3},
-                            "bvimamba": {"kind": "model", "checkpoint": "results/train/model.pt",
-                                         "tile": 64, "overlap": 8}},
-                "preview": False, "stills": 1},
-    "metrics": {"threads": 1, "sfm": {"stride": 2}, "dense": {"backend": "cpu"}},
-    "report": {"thumbnails": 1},
-}
 
 ENV = {**os.environ, "PATH": f"{BIN}{os.pathsep}{os.environ.get('PATH', '')}",
        "GIT_AUTHOR_NAME": "test", "GIT_AUTHOR_EMAIL": "test@example.org",
@@ -130,7 +98,7 @@ def edit_config(cwd: Path, edit) -> None:
 @pytest.fixture(scope="module")
 def project(tmp_path_factory) -> Path:
     root = tmp_path_factory.mktemp("dvc")
-    work = copy_workflow(root / "repo", CONFIG)
+    work = copy_workflow(root / "repo", TINY)
     for name in DVC_FILES:
         src, dest = REPO / name, work / name
         dest.parent.mkdir(parents=True, exist_ok=True)

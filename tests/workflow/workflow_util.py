@@ -13,6 +13,40 @@ REPO = Path(__file__).resolve().parents[2]
 SNAKEMAKE = Path(sys.executable).with_name("snakemake")
 WORKFLOW_FILES = ["Snakefile", "workflow", "profiles"]
 
+SIM = {"width": 160, "height": 96, "max_range_m": 6.0, "depth_every": 0}
+# The whole pipeline at toy scale (three rendered recordings of a few seconds, 2 training steps):
+# the DVC and SLURM tests run it.
+TINY = {
+    "seed": 0,
+    "simulate": {"out_dir": "resources/demo", "recordings": {
+        "survey": {**SIM, "path": "survey", "duration_s": 3, "start_x_m": 0, "path_seed": 1,
+                   "snow": {"density_per_m3": 40, "seed": 11}},
+        "hover": {**SIM, "path": "hover", "duration_s": 2, "start_x_m": 21,
+                  "camera": {"altitude_m": 1.5, "heading_deg": 25, "pitch_deg": 40},
+                  "snow": {"density_per_m3": 1000, "seed": 12}},
+        "evalrec": {**SIM, "path": "survey", "duration_s": 1.6, "start_x_m": 34, "path_seed": 3, "depth_every": 2,
+                    "snow": {"density_per_m3": 600, "seed": 13}},
+    }},
+    "recordings": {n: {"path": f"resources/demo/{n}/video.mkv"} for n in ("survey", "hover", "evalrec")},
+    "clean_clips": {"ca": {"recording": "survey", "start": 0, "end": 1.5},
+                    "cb": {"recording": "survey", "start": 1.5, "end": 3}},
+    "snow_clips": {"ha": {"recording": "hover", "start": 0, "end": 2, "patches": "auto"}},
+    "eval_sequences": {"ev": {"recording": "evalrec", "start": 0, "end": 1.6}},
+    "clips": {"preview": False},
+    "masks": {"patch_size": [48, 40], "max_patches": 1, "memory_mb": 64,
+              "auto": {"scale": 2, "stride": 8, "max_moving": 0.2, "max_drift": 5.0}},
+    "dataset": {"splits": {"train": {"sequences": 3, "length": 10}, "test": {"sequences": 1, "length": 8}},
+                "holdout": {"clean": ["cb"]}, "augment": {"crop": 32}},
+    "train": {"preset": "tiny", "steps": 2, "epochs": None, "batch_size": 1, "val_every": 2, "val_items": 1,
+              "checkpoint_every": 2, "threads": 1},
+    "enhance": {"methods": {"none": {}, "median_spatial": {"k": 3},
+                            "bvimamba": {"kind": "model", "checkpoint": "results/train/model.pt",
+                                         "tile": 64, "overlap": 8}},
+                "preview": False, "stills": 1},
+    "metrics": {"threads": 1, "sfm": {"stride": 2}, "dense": {"backend": "cpu"}},
+    "report": {"thumbnails": 1},
+}
+
 
 def copy_workflow(dest: Path, config: dict | None = None) -> Path:
     """Copy the workflow (not results/ or resources/) into ``dest``; write ``config`` if given."""
