@@ -4,7 +4,9 @@ One stage per phase, each running Snakemake for that phase only: `dvc repro` run
 second runs none, a training setting reruns training and what follows it; `dvc push` to a
 folder remote and `dvc pull` in a fresh clone restore everything, so that nothing runs again
 there (no .snakemake/ metadata, checkout mtimes in any order), and an enhancement setting
-reruns enhancement, metrics and the report only (slow: about 3 minutes on 2 cores). A fast
+reruns enhancement, metrics and the report only; the same push and pull through the S3 API
+(the repository's `s3` remote pointed at moto's S3 server on 127.0.0.1, as the README says for a
+bucket of your own) (slow: about 3 minutes on 2 cores). A fast
 check that the stages' rules cover the whole pipeline runs without the slow mark.
 """
 
@@ -25,9 +27,9 @@ from workflow_util import REPO, TINY, copy_workflow, planned_jobs, snakemake, wr
 BIN = Path(sys.executable).parent
 PHASES = ["simulate", "clips", "masks", "dataset", "train", "enhance", "metrics", "report"]
 # What a DVC checkout needs beside the workflow files that copy_workflow copies.
-DVC_FILES = ["dvc.yaml", ".dvcignore", ".gitignore", ".dvc/config", ".dvc/plots", "src/marinesnow"]
+DVC_FILES = ["dvc.yaml", ".dvcignore", ".gitignore", ".dvc/config", ".dvc/.gitignore", ".dvc/plots", "src/marinesnow"]
 
-ENV = {**os.environ, "PATH": f"{BIN}{os.pathsep}{os.environ.get('PATH', '')}",
+ENV = {**os.environ, "AWS_EC2_METADATA_DISABLED": "true", "PATH": f"{BIN}{os.pathsep}{os.environ.get('PATH', '')}",
        "GIT_AUTHOR_NAME": "test", "GIT_AUTHOR_EMAIL": "test@example.org",
        "GIT_COMMITTER_NAME": "test", "GIT_COMMITTER_EMAIL": "test@example.org"}
 
@@ -155,9 +157,59 @@ def test_push_then_pull_in_a_fresh_clone_runs_nothing_upstream(project, tmp_path
     clone = tmp_path / "clone"
     run(tmp_path, "git", "clone", "-q", str(project), str(clone))
     dvc(clone, "pull")
-    assert (clone / "results/train/model.pt").read_bytes() == (project / "results/train/model.pt").read_bytes()
-    assert not (clone / ".snakemake").exists()
-    assert repro(clone) == []
+    assert_pulled_whole(project, clone)
     edit_config(clone, lambda c: c["enhance"]["methods"]["median_spatial"].update(k=5))
     assert repro(clone) == ["enhance", "metrics", "report"]
     assert not (clone / "results/logs/train").exists()  # Snakemake never ran an earlier rule here
+
+
+def assert_pulled_whole(project: Path, clone: Path) -> None:
+    """Every tracked output came back in ``clone``, and nothing reruns there."""
+    assert (clone / "results/train/model.pt").read_bytes() == (project / "results/train/model.pt").read_bytes()
+    assert (clone / "results/report.html").read_bytes() == (project / "results/report.html").read_bytes()
+    assert not (clone / ".snakemake").exists()
+    assert repro(clone) == []
+
+
+@pytest.fixture
+def s3_endpoint():
+    """moto's S3 server on 127.0.0.1 (a free port) with an empty bucket ``marinesnow-test``."""
+    import logging
+
+    import boto3
+    from moto.server import ThreadedMotoServer
+
+    logging.getLogger("werkzeug").setLevel(logging.WARNING)  # not a line per request
+
+    server = ThreadedMotoServer(ip_address="127.0.0.1", port=0, verbose=False)
+    server.start()
+    host, port = server.get_host_and_port()
+    url = f"http://{host}:{port}"
+    boto3.client("s3", endpoint_url=url, region_name="us-east-1", **S3_KEYS).create_bucket(Bucket="marinesnow-test")
+    yield url
+    server.stop()
+
+
+S3_KEYS = {"aws_access_key_id": "testing", "aws_secret_access_key": "testing"}
+
+
+def use_s3(cwd: Path, endpoint: str) -> None:
+    """The repository's example remote `s3` on the test server: the url (committed), then the
+    endpoint and keys with --local (.dvc/config.local, kept out of git: each clone sets its own)."""
+    dvc(cwd, "remote", "modify", "s3", "url", "s3://marinesnow-test/cache")
+    dvc(cwd, "remote", "modify", "--local", "s3", "endpointurl", endpoint)
+    for key, value in S3_KEYS.items():
+        dvc(cwd, "remote", "modify", "--local", "s3", key.removeprefix("aws_"), value)
+
+
+@pytest.mark.slow
+def test_push_then_pull_through_an_s3_api(project, tmp_path, s3_endpoint):
+    use_s3(project, s3_endpoint)
+    commit(project, "the s3 remote on a bucket")
+    assert "config.local" in run(project, "git", "check-ignore", "-v", ".dvc/config.local")
+    dvc(project, "push", "-r", "s3")
+    clone = tmp_path / "clone"
+    run(tmp_path, "git", "clone", "-q", str(project), str(clone))
+    use_s3(clone, s3_endpoint)
+    dvc(clone, "pull", "-r", "s3")
+    assert_pulled_whole(project, clone)
