@@ -18,11 +18,12 @@ import os
 import re
 import shutil
 import subprocess
+import sys
 from pathlib import Path
 
 import pytest
 import torch
-from workflow_util import REPO, TINY, copy_workflow, planned_jobs, snakemake, write_config
+from workflow_util import REPO, SNAKEMAKE, TINY, copy_workflow, planned_jobs, snakemake, write_config
 
 from marinesnow.models.checkpoint import load_model, model_meta
 
@@ -104,6 +105,33 @@ def runs(cluster, tmp_path_factory):
     run_output = out.stdout + out.stderr
     snakemake(local, "-j2", "results/report.html")
     return on_slurm, local, planned, run_output
+
+
+SLURM_CLIENTS = {"sbatch", "srun", "salloc", "sacct", "sacctmgr", "squeue", "sinfo", "scontrol", "scancel", "sshare"}
+
+
+def path_without_slurm(tmp: Path) -> str:
+    """A PATH with the venv and every program of /usr/bin but SLURM's clients."""
+    bin_dir = tmp / "bin"
+    bin_dir.mkdir()
+    for prog in Path("/usr/bin").iterdir():
+        if prog.name not in SLURM_CLIENTS:
+            (bin_dir / prog.name).symlink_to(prog)
+    return f"{Path(sys.executable).parent}{os.pathsep}{bin_dir}"
+
+
+def test_a_broken_cluster_is_one_line_not_a_hang(cluster, tmp_path):
+    """No SLURM on PATH, or a partition the cluster lacks: a line that says so, within seconds."""
+    env = {**os.environ, "PATH": path_without_slurm(tmp_path)}
+    r = subprocess.run(["bash", str(SCRIPT), "status"], env=env, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 1 and "sbatch: not on PATH" in r.stdout
+    work = copy_workflow(tmp_path / "repo", TINY)
+    r = subprocess.run([str(SNAKEMAKE), "results/report.html", *PROFILE], cwd=work, env=env, capture_output=True,
+                       text=True, timeout=120)
+    assert r.returncode != 0 and "No such file or directory: 'sacctmgr'" in r.stdout + r.stderr
+    r = snakemake(work, "results/report.html", *PROFILE, "--default-resources", "slurm_partition=nope",
+                  check=False, timeout=120)
+    assert r.returncode != 0 and "invalid partition specified: nope" in r.stdout + r.stderr
 
 
 def test_every_job_ran_as_a_slurm_job(runs):
