@@ -72,8 +72,7 @@ write_conf() {
   fi
   { echo "$MARK"; cat; } > "$1.tmp"
   chmod "$2" "$1.tmp"
-  if cmp -s "$1.tmp" "$1"; then rm "$1.tmp"; else mv "$1.tmp" "$1"; CHANGED=
-RUNNING="$CHANGED $1"; fi
+  if cmp -s "$1.tmp" "$1"; then rm "$1.tmp"; else mv "$1.tmp" "$1"; CHANGED="$CHANGED $1"; fi
 }
 CHANGED=
 RUNNING=
@@ -102,6 +101,8 @@ SchedulerType=sched/backfill
 SelectType=select/cons_tres
 SelectTypeParameters=CR_CPU
 ReturnToService=2
+# a job that asks for more than the partition has is refused at sbatch, not left pending forever
+EnforcePartLimits=ALL
 # accounting in MariaDB through slurmdbd: sacct (how the Snakemake plugin follows its jobs)
 AccountingStorageType=accounting_storage/slurmdbd
 AccountingStorageHost=127.0.0.1
@@ -115,7 +116,7 @@ AccountingStoreFlags=job_comment
 MinJobAge=30
 KillWait=5
 NodeName=$NODE NodeAddr=127.0.0.1 CPUs=$CPUS RealMemory=$mem State=UNKNOWN
-PartitionName=$PARTITION Nodes=$NODE Default=YES MaxTime=INFINITE State=UP
+PartitionName=$PARTITION Nodes=$NODE Default=YES MaxTime=INFINITE MaxCPUsPerNode=$CPUS State=UP
 EOF
   write_conf "$ETC/slurmdbd.conf" 600 <<EOF
 AuthType=auth/munge

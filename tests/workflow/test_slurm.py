@@ -121,7 +121,8 @@ def path_without_slurm(tmp: Path) -> str:
 
 
 def test_a_broken_cluster_is_one_line_not_a_hang(cluster, tmp_path):
-    """No SLURM on PATH, or a partition the cluster lacks: a line that says so, within seconds."""
+    """No SLURM on PATH, a partition the cluster lacks, more CPUs than it has: a line that says
+    so, within seconds."""
     env = {**os.environ, "PATH": path_without_slurm(tmp_path)}
     r = subprocess.run(["bash", str(SCRIPT), "status"], env=env, capture_output=True, text=True, timeout=60)
     assert r.returncode == 1 and "sbatch: not on PATH" in r.stdout
@@ -132,6 +133,10 @@ def test_a_broken_cluster_is_one_line_not_a_hang(cluster, tmp_path):
     r = snakemake(work, "results/report.html", *PROFILE, "--default-resources", "slurm_partition=nope",
                   check=False, timeout=120)
     assert r.returncode != 0 and "invalid partition specified: nope" in r.stdout + r.stderr
+    # more CPUs than the node has: refused at sbatch (EnforcePartLimits), not pending for ever
+    r = snakemake(work, "results/report.html", *PROFILE, "--default-resources", "cpus_per_task=16",
+                  check=False, timeout=120)
+    assert r.returncode != 0 and "More processors requested than permitted" in r.stdout + r.stderr
 
 
 def test_every_job_ran_as_a_slurm_job(runs):
