@@ -5,7 +5,7 @@ sbatch. Every planned job is a COMPLETED SLURM job (sacct), the outputs equal a 
 a second run submits nothing, and train.gpus: 2 on the CPU runs two torchrun ranks in one
 allocation with the weights of the local two-process run. Needs root (the script installs and
 starts system daemons): skipped elsewhere, except in CI (CI=true), where it must run.
-About 10 minutes on 2 cores (20 SLURM jobs of 15-40 s each, most of it Snakemake starting in
+About 11-13 minutes on 2 cores (20 SLURM jobs of 15-50 s each, most of it Snakemake starting in
 every job, beside a local run of the same workflow).
 """
 
