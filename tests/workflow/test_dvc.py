@@ -4,7 +4,9 @@ One stage per phase, each running Snakemake for that phase only: `dvc repro` run
 second runs none, a training setting reruns training and what follows it; `dvc push` to a
 folder remote and `dvc pull` in a fresh clone restore everything, so that nothing runs again
 there (no .snakemake/ metadata, checkout mtimes in any order), and an enhancement setting
-reruns enhancement, metrics and the report only (slow: about 3 minutes on 2 cores). A fast
+reruns enhancement, metrics and the report only; the same push and pull through the S3 API
+(the repository's `s3` remote pointed at moto's S3 server on 127.0.0.1, as the README says for a
+bucket of your own) (slow: about 3 minutes on 2 cores). A fast
 check that the stages' rules cover the whole pipeline runs without the slow mark.
 """
 
@@ -20,46 +22,14 @@ from pathlib import Path
 
 import pytest
 import yaml
-from workflow_util import REPO, copy_workflow, planned_jobs, snakemake, write_config
+from workflow_util import REPO, TINY, copy_workflow, planned_jobs, snakemake, write_config
 
 BIN = Path(sys.executable).parent
 PHASES = ["simulate", "clips", "masks", "dataset", "train", "enhance", "metrics", "report"]
 # What a DVC checkout needs beside the workflow files that copy_workflow copies.
-DVC_FILES = ["dvc.yaml", ".dvcignore", ".gitignore", ".dvc/config", ".dvc/plots", "src/marinesnow"]
+DVC_FILES = ["dvc.yaml", ".dvcignore", ".gitignore", ".dvc/config", ".dvc/.gitignore", ".dvc/plots", "src/marinesnow"]
 
-SIM = {"width": 160, "height": 96, "max_range_m": 6.0, "depth_every": 0}
-CONFIG = {
-    "seed": 0,
-    "simulate": {"out_dir": "resources/demo", "recordings": {
-        "survey": {**SIM, "path": "survey", "duration_s": 3, "start_x_m": 0, "path_seed": 1,
-                   "snow": {"density_per_m3": 40, "seed": 11}},
-        "hover": {**SIM, "path": "hover", "duration_s": 2, "start_x_m": 21,
-                  "camera": {"altitude_m": 1.5, "heading_deg": 25, "pitch_deg": 40},
-                  "snow": {"density_per_m3": 1000, "seed": 12}},
-        "evalrec": {**SIM, "path": "survey", "duration_s": 1.6, "start_x_m": 34, "path_seed": 3, "depth_every": 2,
-                    "snow": {"density_per_m3": 600, "seed": 13}},
-    }},
-    "recordings": {n: {"path": f"resources/demo/{n}/video.mkv"} for n in ("survey", "hover", "evalrec")},
-    "clean_clips": {"ca": {"recording": "survey", "start": 0, "end": 1.5},
-                    "cb": {"recording": "survey", "start": 1.5, "end": 3}},
-    "snow_clips": {"ha": {"recording": "hover", "start": 0, "end": 2, "patches": "auto"}},
-    "eval_sequences": {"ev": {"recording": "evalrec", "start": 0, "end": 1.6}},
-    "clips": {"preview": False},
-    "masks": {"patch_size": [48, 40], "max_patches": 1, "memory_mb": 64,
-              "auto": {"scale": 2, "stride": 8, "max_moving": 0.2, "max_drift": 5.0}},
-    "dataset": {"splits": {"train": {"sequences": 3, "length": 10}, "test": {"sequences": 1, "length": 8}},
-                "holdout": {"clean": ["cb"]}, "augment": {"crop": 32}},
-    "train": {"preset": "tiny", "steps": 2, "epochs": None, "batch_size": 1, "val_every": 2, "val_items": 1,
-              "checkpoint_every": 2, "threads": 1},
-    "enhance": {"methods": {"none": {}, "median_spatial": {"k": 3},
-                            "bvimamba": {"kind": "model", "checkpoint": "results/train/model.pt",
-                                         "tile": 64, "overlap": 8}},
-                "preview": False, "stills": 1},
-    "metrics": {"threads": 1, "sfm": {"stride": 2}, "dense": {"backend": "cpu"}},
-    "report": {"thumbnails": 1},
-}
-
-ENV = {**os.environ, "PATH": f"{BIN}{os.pathsep}{os.environ.get('PATH', '')}",
+ENV = {**os.environ, "AWS_EC2_METADATA_DISABLED": "true", "PATH": f"{BIN}{os.pathsep}{os.environ.get('PATH', '')}",
        "GIT_AUTHOR_NAME": "test", "GIT_AUTHOR_EMAIL": "test@example.org",
        "GIT_COMMITTER_NAME": "test", "GIT_COMMITTER_EMAIL": "test@example.org"}
 
@@ -130,7 +100,7 @@ def edit_config(cwd: Path, edit) -> None:
 @pytest.fixture(scope="module")
 def project(tmp_path_factory) -> Path:
     root = tmp_path_factory.mktemp("dvc")
-    work = copy_workflow(root / "repo", CONFIG)
+    work = copy_workflow(root / "repo", TINY)
     for name in DVC_FILES:
         src, dest = REPO / name, work / name
         dest.parent.mkdir(parents=True, exist_ok=True)
@@ -203,9 +173,59 @@ def test_push_then_pull_in_a_fresh_clone_runs_nothing_upstream(project, tmp_path
     clone = tmp_path / "clone"
     run(tmp_path, "git", "clone", "-q", str(project), str(clone))
     dvc(clone, "pull")
-    assert (clone / "results/train/model.pt").read_bytes() == (project / "results/train/model.pt").read_bytes()
-    assert not (clone / ".snakemake").exists()
-    assert repro(clone) == []
+    assert_pulled_whole(project, clone)
     edit_config(clone, lambda c: c["enhance"]["methods"]["median_spatial"].update(k=5))
     assert repro(clone) == ["enhance", "metrics", "report"]
     assert not (clone / "results/logs/train").exists()  # Snakemake never ran an earlier rule here
+
+
+def assert_pulled_whole(project: Path, clone: Path) -> None:
+    """Every tracked output came back in ``clone``, and nothing reruns there."""
+    assert (clone / "results/train/model.pt").read_bytes() == (project / "results/train/model.pt").read_bytes()
+    assert (clone / "results/report.html").read_bytes() == (project / "results/report.html").read_bytes()
+    assert not (clone / ".snakemake").exists()
+    assert repro(clone) == []
+
+
+@pytest.fixture
+def s3_endpoint():
+    """moto's S3 server on 127.0.0.1 (a free port) with an empty bucket ``marinesnow-test``."""
+    import logging
+
+    import boto3
+    from moto.server import ThreadedMotoServer
+
+    logging.getLogger("werkzeug").setLevel(logging.WARNING)  # not a line per request
+
+    server = ThreadedMotoServer(ip_address="127.0.0.1", port=0, verbose=False)
+    server.start()
+    host, port = server.get_host_and_port()
+    url = f"http://{host}:{port}"
+    boto3.client("s3", endpoint_url=url, region_name="us-east-1", **S3_KEYS).create_bucket(Bucket="marinesnow-test")
+    yield url
+    server.stop()
+
+
+S3_KEYS = {"aws_access_key_id": "testing", "aws_secret_access_key": "testing"}
+
+
+def use_s3(cwd: Path, endpoint: str) -> None:
+    """The repository's example remote `s3` on the test server: the url (committed), then the
+    endpoint and keys with --local (.dvc/config.local, kept out of git: each clone sets its own)."""
+    dvc(cwd, "remote", "modify", "s3", "url", "s3://marinesnow-test/cache")
+    dvc(cwd, "remote", "modify", "--local", "s3", "endpointurl", endpoint)
+    for key, value in S3_KEYS.items():
+        dvc(cwd, "remote", "modify", "--local", "s3", key.removeprefix("aws_"), value)
+
+
+@pytest.mark.slow
+def test_push_then_pull_through_an_s3_api(project, tmp_path, s3_endpoint):
+    use_s3(project, s3_endpoint)
+    commit(project, "the s3 remote on a bucket")
+    assert "config.local" in run(project, "git", "check-ignore", "-v", ".dvc/config.local")
+    dvc(project, "push", "-r", "s3")
+    clone = tmp_path / "clone"
+    run(tmp_path, "git", "clone", "-q", str(project), str(clone))
+    use_s3(clone, s3_endpoint)
+    dvc(clone, "pull", "-r", "s3")
+    assert_pulled_whole(project, clone)
