@@ -74,7 +74,7 @@ $defs:
       additionalProperties: false
       properties:
         kind: {const: model}
-        checkpoint: {type: string, description: "the trained model.pt (in the workflow: results/train/model.pt unless set)"}
+        checkpoint: {type: string, description: "the trained model.pt (in the workflow: results/train/model.pt unless set; outside it the shipped weights, resources/weights/tiny.pt)"}
         tile: {type: integer, minimum: 32, default: 448, description: "tile size in pixels"}
         overlap:
           type: integer
@@ -460,6 +460,20 @@ properties:
           crop: {type: [integer, "null"], minimum: 8, default: 128, description: "random crop side (the paper: 512); null - the whole pair"}
           hflip: {type: boolean, default: true}
           vflip: {type: boolean, default: false}
+          colour:
+            type: object
+            default: {}
+            additionalProperties: false
+            description: >
+              colour augmentation of the clean frames before the snow is composited (the same
+              draw for all frames of an item, so the snow layer stays exact): so the model sees
+              many waters, not the demo's one palette
+            properties:
+              enabled: {type: boolean, default: true}
+              brightness: {type: number, minimum: 0, maximum: 1, default: 0.3, description: "gain drawn in [1 - b, 1 + b]"}
+              white_balance: {type: number, minimum: 0, maximum: 1, default: 0.25, description: "per-channel gain drawn in [1 - w, 1 + w]"}
+              gamma: {type: number, minimum: 0, maximum: 1, default: 0.3, description: "gamma drawn log-uniformly in [1 / (1 + g), 1 + g]"}
+              offset: {type: number, minimum: 0, maximum: 64, default: 12, description: "per-channel offset in grey levels drawn in [-o, o] (haze, black level)"}
       test_crop:
         type: [integer, "null"]
         minimum: 8
@@ -487,7 +501,29 @@ properties:
       model:
         type: object
         default: {}
-        description: "overrides of the preset's fields, e.g. {depths: [2, 2, 2, 2]}"
+        description: "overrides of the preset's fields, e.g. {depths: [2, 2, 2, 2]} or {head: image} (the paper's output head)"
+      init:
+        type: [string, "null"]
+        default: null
+        description: >
+          weights to start from (fine-tuning): a model file, or 'shipped' for the shipped
+          pre-trained weights of the preset (resources/weights/<preset>.pt); null - from scratch
+      loss:
+        type: object
+        default: {}
+        additionalProperties: false
+        description: >
+          the training loss (marinesnow.train.loss): 'l1' is the paper's; 'harmless' adds an
+          identity term off the snow (the composed snow layer M_t = snowy - clean of each pair
+          says where the snow is), a texture term (image gradients) and the snow alpha's
+          cross-entropy (gated head)
+        properties:
+          kind: {enum: [l1, harmless], default: harmless}
+          identity: {type: number, minimum: 0, default: 1.0, description: "weight of mean |out - input| off the snow"}
+          texture: {type: number, minimum: 0, default: 0.5, description: "weight of L1 between image gradients of out and clean"}
+          alpha: {type: number, minimum: 0, default: 0.1, description: "weight of the alpha's cross-entropy against the snow region"}
+          snow_threshold: {type: number, minimum: 0, default: 10, description: "grey levels of |M_t| above which a pixel is snow (the masks carry a few levels of noise)"}
+          dilate: {type: integer, minimum: 0, default: 1, description: "pixels the snow region is grown by"}
       steps:
         type: [integer, "null"]
         minimum: 1

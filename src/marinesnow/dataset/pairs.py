@@ -7,7 +7,10 @@ Item ``i`` is pair ``i`` of one split of the manifest: ``(snowy, clean)`` with
   last frames repeat at the sequence's ends);
 * ``clean``: ``(3, h, w)`` float32, the clean centre frame.
 
-Training items take a random ``crop × crop`` window and random flips, drawn from
+Training items take a random ``crop × crop`` window, random flips and (with ``colour``) a random
+colour transform of the clean frames — brightness, white balance, gamma, offset, one draw per
+item applied before the snow is composited, so ``snowy − clean`` stays the exact snow layer —
+drawn from
 ``SeedSequence([seed, epoch, i])`` (so workers and reruns agree; call :meth:`set_epoch`);
 test items are deterministic: the centre crop, or the whole patch if ``crop`` is None.
 
@@ -40,7 +43,7 @@ class PairDataset(torch.utils.data.Dataset):
 
     def __init__(self, pairs, sequences, clean: Mapping[str, np.ndarray], masks: Mapping[str, np.ndarray], *,
                  split: str = "train", frames: int = 5, crop: int | None = None, hflip: bool = False,
-                 vflip: bool = False, train: bool | None = None, seed: int = 0):
+                 vflip: bool = False, train: bool | None = None, seed: int = 0, colour: dict | None = None):
         if frames < 1 or frames % 2 == 0:
             raise ValueError(f"frames must be odd and >= 1, got {frames}")
         pairs = pq.read_table(pairs) if isinstance(pairs, (str, Path)) else pairs
@@ -60,6 +63,7 @@ class PairDataset(torch.utils.data.Dataset):
         self.split, self.radius, self.crop = split, frames // 2, crop
         self.train = (split == "train") if train is None else train
         self.hflip, self.vflip = hflip and self.train, vflip and self.train
+        self.colour = colour if (colour and colour.get("enabled", True) and self.train) else None
         self.seed, self.epoch = seed, 0
         self._store_paths = None
 
@@ -128,11 +132,12 @@ class PairDataset(torch.utils.data.Dataset):
         x0, y0 = q["dx"] + cx, q["dy"] + cy
         js = np.clip(np.arange(j - self.radius, j + self.radius + 1), 0, q["length"] - 1)
         mts = mask_frame_index(js, q["mask_start"], q["mask_length"], q["continuation"])
+        lut = colour_lut(self._rng(i, 2), self.colour) if self.colour else None
         snowy = np.empty((len(js), ch, cw, 3), np.uint8)
         for k, (jj, mt) in enumerate(zip(js, mts)):
-            add_snow(clean[q["clean_start"] + jj, y0:y0 + ch, x0:x0 + cw], mask[mt, cy:cy + ch, cx:cx + cw],
-                     out=snowy[k])
-        target = np.array(clean[q["clean_start"] + j, y0:y0 + ch, x0:x0 + cw])
+            add_snow(_recolour(clean[q["clean_start"] + jj, y0:y0 + ch, x0:x0 + cw], lut),
+                     mask[mt, cy:cy + ch, cx:cx + cw], out=snowy[k])
+        target = np.array(_recolour(clean[q["clean_start"] + j, y0:y0 + ch, x0:x0 + cw], lut))
         return snowy, target
 
     def __getitem__(self, i: int) -> tuple[torch.Tensor, torch.Tensor]:
@@ -147,6 +152,24 @@ class PairDataset(torch.utils.data.Dataset):
                 s, t = s.flip(dims), t.flip([d - 1 for d in dims])
         return (s.permute(0, 3, 1, 2).to(torch.float32).div_(255),
                 t.permute(2, 0, 1).to(torch.float32).div_(255))
+
+
+def colour_lut(rng: np.random.Generator, cfg: dict) -> np.ndarray:
+    """A random colour transform as a ``(1, 256, 3)`` uint8 lookup table (``cv2.LUT``):
+    ``v' = 255 · (gain_c · (v / 255) ^ gamma) + offset_c``, with ``gain_c`` the brightness times a
+    per-channel white-balance gain (the keys of ``dataset.augment.colour``)."""
+    b, w, g, o = (float(cfg[k]) for k in ("brightness", "white_balance", "gamma", "offset"))
+    gain = rng.uniform(1 - b, 1 + b) * rng.uniform(1 - w, 1 + w, 3)
+    gamma = float(np.exp(rng.uniform(-np.log1p(g), np.log1p(g))))
+    offset = rng.uniform(-o, o, 3)
+    v = (np.arange(256, dtype=np.float64) / 255.0)[:, None] ** gamma
+    return np.clip(np.rint(255.0 * v * gain + offset), 0, 255).astype(np.uint8)[None]
+
+
+def _recolour(frame: np.ndarray, lut: np.ndarray | None) -> np.ndarray:
+    import cv2
+
+    return frame if lut is None else cv2.LUT(np.ascontiguousarray(frame), lut)
 
 
 def _open_stores(clean_paths: dict, mask_paths: dict) -> tuple[dict, dict]:

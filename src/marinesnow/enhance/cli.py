@@ -54,7 +54,8 @@ def add_parser(subparsers) -> None:
     en.add_argument("--set", action="append", metavar="KEY=VALUE",
                     help="method setting, e.g. k=5, max_k=7, frames=3, tile=448, overlap=192 "
                          "(every key and default: $defs.methods in workflow/schemas/config.schema.yaml)")
-    en.add_argument("--checkpoint", help="model: the trained model.pt")
+    en.add_argument("--checkpoint", help="model: the trained model.pt (default: the shipped weights, "
+                                         "resources/weights/tiny.pt)")
     en.add_argument("--command", help="external: command with {input} and {output}")
     en.add_argument("--fps", type=float, help="frame rate of a frame folder")
     en.add_argument("--preview", help="also write an H.264 preview to this .mp4")

@@ -12,8 +12,8 @@ import hashlib
 import numpy as np
 import torch
 
-from ..errors import UserError
 from ..models.checkpoint import load_model
+from ..models.weights import shipped_weights
 from .method import Method
 from .tiling import blend, tiled_apply
 
@@ -95,12 +95,13 @@ def _keep_freed_memory() -> None:
 def model_method(name: str, spec: dict):
     """The ``model`` enhancement method: a trained checkpoint, run tile by tile.
 
+    Without a ``checkpoint`` the shipped pre-trained weights run
+    (:func:`marinesnow.models.weights.shipped_weights`), so a user cleans a video with one command.
     ``cache`` (default true): reuse each frame's features across the windows it is part of
     (:class:`StreamingTiledModel`); false runs the whole model on every window.
     """
     if not spec.get("checkpoint"):
-        raise UserError(f"method {name}", "a model method needs a checkpoint (--checkpoint model.pt, or 'checkpoint' "
-                                          "in its settings)")
+        spec = {**spec, "checkpoint": str(shipped_weights())}
     device = torch.device(spec.get("device") or ("cuda" if torch.cuda.is_available() else "cpu"))
     if device.type == "cpu":
         _keep_freed_memory()

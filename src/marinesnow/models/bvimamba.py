@@ -44,6 +44,10 @@ class EnhancementUNet(nn.Module):
         self.conv_out = nn.Conv2d(e, cfg.in_ch, 3, 1, 1, bias=False)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.conv_out(self.features(x))
+
+    def features(self, x: torch.Tensor) -> torch.Tensor:
+        """``(B, 3, H, W)`` → the full-resolution features ``(B, embed_dim, H, W)`` before ``conv_out``."""
         x = self.patch_embed(self.conv_in(x))
         skips = []
         for i, blocks in enumerate(self.encoder):
@@ -54,14 +58,16 @@ class EnhancementUNet(nn.Module):
         x = self.norm(x)
         for up, concat, blocks, skip in zip(self.ups, self.concat, self.decoder, reversed(skips[:-1])):
             x = blocks(concat(torch.cat([up(x), skip], dim=1)))
-        return self.conv_out(self.final_up(self.norm_up(x)))
+        return self.final_up(self.norm_up(x))
 
 
 class BVIMamba(nn.Module):
     """``(B, T, 3, H, W)`` in [-1, 1] → the restored centre frame ``(B, 3, H, W)`` (not clamped).
 
     ``front = centre + alignment front end``; ``out = front + U-Net(front)`` (with
-    ``cfg.residual``; the public code returns ``U-Net(front)`` alone).
+    ``cfg.residual``; the public code returns ``U-Net(front)`` alone). With ``cfg.head ==
+    "gated"`` a small head predicts the snow alpha ``g = σ(alpha_head(features, front, centre))``
+    and ``out = centre + g · (out − centre)``: the centre input passes through wherever ``g`` is 0.
 
     The input is padded (edge replication) to a multiple of ``cfg.multiple`` inside and the
     output cropped back, so any size works and nothing about it is fixed at construction.
@@ -79,6 +85,11 @@ class BVIMamba(nn.Module):
             # output. (Zeroing the front end's last conv as well would return the centre frame
             # exactly, but it starves the whole front end of gradient for the first many steps.)
             nn.init.zeros_(self.unet.conv_out.weight)
+        if cfg.head == "gated":
+            e = cfg.embed_dim
+            self.alpha_head = nn.Sequential(nn.Conv2d(e + 2 * cfg.in_ch, e, 3, 1, 1), nn.GELU(),
+                                            nn.Conv2d(e, 1, 3, 1, 1))
+            nn.init.constant_(self.alpha_head[-1].bias, cfg.alpha_bias)
 
     @property
     def num_frames(self) -> int:
@@ -97,21 +108,30 @@ class BVIMamba(nn.Module):
         ph, pw = (-x.shape[-2]) % m, (-x.shape[-1]) % m
         return F.pad(x, (0, pw, 0, ph), mode="replicate") if ph or pw else x
 
-    def _refine(self, front: torch.Tensor, H: int, W: int) -> torch.Tensor:
-        out = self.unet(front)
+    def _refine(self, front: torch.Tensor, centre: torch.Tensor, H: int, W: int, return_alpha: bool = False):
+        feats = self.unet.features(front)
+        out = self.unet.conv_out(feats)
         if self.config.residual:
             # the U-Net refines the front end's full-resolution output rather than replacing it:
             # its patch-4 bottleneck alone cannot place pixel-sized corrections (snow flakes)
             out = out + front
-        return out[..., :H, :W]
+        logit = None
+        if self.config.head == "gated":
+            logit = self.alpha_head(torch.cat([feats, front, centre], dim=1))
+            out = centre + torch.sigmoid(logit) * (out - centre)
+            logit = logit[..., :H, :W]
+        out = out[..., :H, :W]
+        return (out, logit) if return_alpha else out
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
+    def forward(self, x: torch.Tensor, return_alpha: bool = False):
+        """``return_alpha``: also the snow alpha's logits ``(B, 1, H, W)`` (None for the image head)."""
         B, T, C, H, W = x.shape
         if T != self.config.frames:
             raise ValueError(f"the model takes {self.config.frames} frames, got {T}")
-        x = self._pad(x.reshape(B, T * C, H, W))
-        front = self.frontend(x.reshape(B, T, C, *x.shape[-2:]))  # the centre frame plus the aligned correction
-        return self._refine(front, H, W)
+        xp = self._pad(x.reshape(B, T * C, H, W))
+        x = xp.reshape(B, T, C, *xp.shape[-2:])
+        front = self.frontend(x)  # the centre frame plus the aligned correction
+        return self._refine(front, x[:, T // 2], H, W, return_alpha)
 
     # Video: a frame is part of T consecutive windows; what the model computes of a frame alone
     # (its feature pyramid) is computed once with frame_features and reused by forward_features.
@@ -127,7 +147,8 @@ class BVIMamba(nn.Module):
         if len(feats) != self.config.frames:
             raise ValueError(f"the model takes {self.config.frames} frames, got {len(feats)}")
         H, W = centre.shape[-2:]
-        return self._refine(self.frontend.fuse(feats, self._pad(centre)), H, W)
+        centre = self._pad(centre)
+        return self._refine(self.frontend.fuse(feats, centre), centre, H, W)
 
 
 def _init_linear(m: nn.Module) -> None:

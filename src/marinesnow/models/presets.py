@@ -6,6 +6,8 @@ from dataclasses import asdict, dataclass, fields
 
 from ..errors import UserError
 
+HEADS = ("image", "gated")
+
 
 @dataclass(frozen=True)
 class ModelConfig:
@@ -19,6 +21,11 @@ class ModelConfig:
     forwards widened by ``ffn_expansion`` (gated, in the attention block) and ``ffn_mult``.
     ``residual``: the U-Net's output is added to its input (the front end's output, itself the
     centre frame plus a correction), so the full-resolution path reaches the output.
+    ``head``: ``image`` (the output is the restored frame, as in the paper) or ``gated`` (a
+    predicted snow alpha ``g`` in [0, 1] blends the restoration into the centre input,
+    ``out = centre + g · (restored − centre)``: where ``g`` is 0 the input passes through
+    untouched, so colour and texture off the snow cannot change; ``alpha_bias`` is the initial
+    logit of ``g``, near 0 so the untrained model is close to the identity).
     """
 
     frames: int = 5
@@ -37,6 +44,8 @@ class ModelConfig:
     ffn_mult: int = 4
     patch_norm: bool = True
     residual: bool = True
+    head: str = "image"  # old model files (without the key) are image-head models
+    alpha_bias: float = -4.0
 
     def __post_init__(self):
         object.__setattr__(self, "depths", tuple(int(d) for d in self.depths))
@@ -49,6 +58,8 @@ class ModelConfig:
         for i, h in enumerate(self.heads):
             if h < 1 or (self.embed_dim * 2 ** i) % h:
                 problems.append(f"heads[{i}] = {h} must divide stage {i}'s {self.embed_dim * 2 ** i} channels")
+        if self.head not in HEADS:
+            problems.append(f"head must be one of {', '.join(HEADS)}, got {self.head!r}")
         if self.num_feat % self.deformable_groups:
             problems.append(f"deformable_groups {self.deformable_groups} must divide num_feat {self.num_feat}")
         if problems:
@@ -74,13 +85,14 @@ class ModelConfig:
         return cls(**d)
 
 
-#: The paper's configuration (BVI-Mamba's public config) and a small one for the CPU demo.
+#: The paper's configuration (BVI-Mamba's public config) and a small one for the CPU demo, both
+#: with the gated head (do no harm by construction; ``model: {head: image}`` gives the paper's).
 PRESETS: dict[str, dict] = {
     "paper": dict(frames=5, num_feat=16, deformable_groups=8, extract_blocks=5, reconstruct_blocks=10,
-                  embed_dim=16, patch_size=4, depths=[8, 8, 8, 8], heads=[8, 8, 8, 8], d_state=16, ssm_expand=2),
+                  embed_dim=16, patch_size=4, depths=[8, 8, 8, 8], heads=[8, 8, 8, 8], d_state=16, ssm_expand=2, head="gated"),
     "tiny": dict(frames=5, num_feat=8, deformable_groups=2, extract_blocks=1, reconstruct_blocks=2,
                  embed_dim=16, patch_size=4, depths=[1, 1, 1, 1], heads=[2, 2, 2, 2], d_state=16, ssm_expand=2,
-                 ffn_mult=2),
+                 ffn_mult=2, head="gated"),
 }
 
 

@@ -18,6 +18,8 @@ from ..models.presets import model_config
 
 _TRAIN = defaults_of(sub_schema("train"))
 _AUGMENT = defaults_of(sub_schema("dataset", "augment"))
+_LOSS = defaults_of(sub_schema("train", "loss"))
+_COLOUR = defaults_of(sub_schema("dataset", "augment", "colour"))
 _SEED = sub_schema("seed")["default"]
 
 
@@ -26,12 +28,15 @@ class TrainConfig:
     """What one training run computes and how (see the schema for each key).
 
     ``patch``, ``hflip`` and ``vflip`` are ``dataset.augment``'s ``crop``, ``hflip`` and
-    ``vflip``; ``val_patch`` is ``train.val_patch`` or else ``dataset.test_crop``; ``seed`` is
+    ``vflip`` (and ``colour`` its ``colour``); ``val_patch`` is ``train.val_patch`` or else ``dataset.test_crop``; ``seed`` is
     ``train.seed`` or else the top-level ``seed``.
     """
 
     preset: str = _TRAIN["preset"]
     model: dict = field(default_factory=lambda: dict(_TRAIN["model"]))
+    init: str | None = _TRAIN["init"]
+    loss: dict = field(default_factory=lambda: dict(_LOSS))
+    colour: dict = field(default_factory=lambda: dict(_COLOUR))
     steps: int | None = _TRAIN["steps"]
     epochs: int | None = _TRAIN["epochs"]
     batch_size: int = _TRAIN["batch_size"]
@@ -54,7 +59,8 @@ class TrainConfig:
     scan_backend: str = _TRAIN["scan_backend"]
 
     #: keys that change what a run computes; a checkpoint resumes only a run with the same ones
-    IDENTITY = ("preset", "model", "batch_size", "lr", "betas", "patch", "hflip", "vflip", "seed", "gpus", "amp")
+    IDENTITY = ("preset", "model", "init", "loss", "colour", "batch_size", "lr", "betas", "patch", "hflip", "vflip",
+                "seed", "gpus", "amp")
 
     #: keys of the config's train section that are for the workflow manager, not the loop
     RESOURCE_KEYS = ("mem_mb", "runtime")
@@ -69,7 +75,7 @@ class TrainConfig:
         seed = doc.get("seed", _SEED)
         d = {k: v for k, v in train.items() if k not in cls.RESOURCE_KEYS}
         aug = dataset["augment"]
-        d.update(patch=aug["crop"], hflip=aug["hflip"], vflip=aug["vflip"],
+        d.update(patch=aug["crop"], hflip=aug["hflip"], vflip=aug["vflip"], colour=aug["colour"],
                  val_patch=train["val_patch"] or dataset["test_crop"],
                  seed=seed if train["seed"] is None else train["seed"])
         d.update(overrides)
@@ -86,6 +92,10 @@ class TrainConfig:
             raise UserError(where, f"unknown keys {unknown}")
         if "betas" in d:
             d["betas"] = tuple(d["betas"])
+        if "loss" in d:
+            d["loss"] = {**_LOSS, **d["loss"]}
+        if "colour" in d:
+            d["colour"] = {**_COLOUR, **d["colour"]}
         if d.get("steps") is not None:
             d["epochs"] = None
         cfg = cls(**d)

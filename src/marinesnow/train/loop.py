@@ -35,7 +35,6 @@ from pathlib import Path
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 
 from ..errors import UserError
 from ..models.bvimamba import BVIMamba, count_parameters
@@ -49,10 +48,12 @@ from ..models.checkpoint import (
     save_model,
 )
 from ..models.presets import model_config
+from ..models.weights import resolve_init
 from ..outputs import write_json
 from .config import TrainConfig
 from .ddp import distributed
 from .log import CsvLog
+from .loss import training_loss
 from .state import copy_atomic, epoch_order, rng_state, set_rng_state
 
 log = logging.getLogger("marinesnow.train")
@@ -157,6 +158,8 @@ def _start(cfg: TrainConfig, state: dict | None, rank: int, world: int, device: 
         amp_dtype = torch.bfloat16 if torch.cuda.is_bf16_supported() else torch.float16
     scaler = torch.amp.GradScaler("cuda", enabled=amp_dtype == torch.float16)
     run = _Run(model, model, opt, scaler, amp_dtype, device, rank, world)
+    if state is None and cfg.init:
+        _load_init(model, resolve_init(cfg.init, cfg.preset))
     if state is not None:
         model.load_state_dict(state["state_dict"])
         opt.load_state_dict(state["optimizer"])
@@ -169,13 +172,26 @@ def _start(cfg: TrainConfig, state: dict | None, rank: int, world: int, device: 
     return run
 
 
-def _step(run: _Run, frames, clean, value_range) -> torch.Tensor:
-    """One optimizer step on a batch; the loss averaged over the ranks."""
+def _load_init(model: BVIMamba, path: Path) -> None:
+    """Start from the weights in ``path`` (``train.init``); one line if they do not fit the model."""
+    from ..models.checkpoint import load_model  # noqa: PLC0415
+
+    init = load_model(path)
+    if init.config != model.config:
+        raise UserError(path, f"holds a {init.config} model, not the configured {model.config}; "
+                              "set train.preset/model to match or drop train.init")
+    model.load_state_dict(init.state_dict())
+    log.info("starting from %s", path)
+
+
+def _step(run: _Run, frames, clean, value_range, loss_cfg: dict) -> torch.Tensor:
+    """One optimizer step on a batch; the loss (:func:`marinesnow.train.loss.training_loss`)
+    averaged over the ranks."""
     x = to_model_range(frames, value_range).to(run.device, non_blocking=True)
     y = to_model_range(clean, value_range).to(run.device, non_blocking=True)
     with torch.autocast(run.device.type, dtype=run.amp_dtype, enabled=run.amp_dtype is not None):
-        pred = run.net(x)
-    loss = F.l1_loss(pred.float(), y)
+        pred, alpha_logit = run.net(x, return_alpha=True)
+    loss, _ = training_loss(pred.float(), y, x[:, x.shape[1] // 2], alpha_logit, loss_cfg)
     if not torch.isfinite(loss):
         raise FloatingPointError(f"loss became {loss.item()} at step {run.step + 1}")
     run.opt.zero_grad(set_to_none=True)
@@ -258,7 +274,7 @@ def train(train_ds, val_ds, out_dir: str | os.PathLike, cfg: TrainConfig, *, val
                 generator=torch.Generator().manual_seed(cfg.seed * 7919 + epoch))
             t0 = time.perf_counter()
             for frames, clean in loader:
-                lv = _step(run, frames, clean, value_range)
+                lv = _step(run, frames, clean, value_range, cfg.loss)
                 t1 = time.perf_counter()
                 rate = cfg.batch_size * world / max(t1 - t0, 1e-9)
                 t0 = t1

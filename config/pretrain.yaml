@@ -1,0 +1,45 @@
+# Pre-training recipe of the shipped weights (resources/weights/<preset>.pt + .json):
+#   PYTHONPATH=src python -m marinesnow.train.pretrain --config config/pretrain.yaml --out results/pretrain --ship
+# Needs the demo's frame and mask stores (`make` builds them: results/store/clean/, results/masks/)
+# and the SUBVO frames beside the repository (../shared/data/subvo, read in place, never copied).
+#
+# What ships was trained on 2 shared CPU cores for ~25 minutes (the steps below). The setting that
+# should meet issue 14's bars is longer: steps 20000, batch_size 8, crop 256, and more scenes
+# (the simulator's scene randomisation) — about an hour on one GPU; see the weights' JSON for
+# the figures this short run reached.
+seed: 2024
+pretrain:
+  seed: 7
+  sequences: 96            # planned over all train sources, as the dataset stage plans
+  length: 24
+  train_sources:
+    - {name: survey_a, store: results/store/clean/survey_a.npy}
+    - {name: survey_b, store: results/store/clean/survey_b.npy}
+    - {name: subvo, images: ../shared/data/subvo/images, frames: [0, 180], size: [640, 360]}
+  masks: [results/masks/hover_a/masks.npy]
+  # out of domain: never trained on (held-out SUBVO frames; the held-out render in other waters)
+  val_per_source: 3
+  val_sources:
+    - {name: subvo_heldout, images: ../shared/data/subvo/images, frames: [180, 220], size: [640, 360]}
+    - {name: subvo_blue, images: ../shared/data/subvo/images, frames: [180, 220], size: [640, 360], palette: blue_water}
+    - {name: render_blue, store: results/store/clean/survey_c.npy, palette: blue_water}
+    - {name: render_green, store: results/store/clean/survey_c.npy, palette: green_coastal}
+    - {name: render_reef, store: results/store/clean/survey_c.npy, palette: warm_reef}
+    - {name: render_shallow, store: results/store/clean/survey_c.npy, palette: bright_shallow}
+train:
+  preset: tiny
+  steps: 300
+  epochs: null
+  batch_size: 2
+  lr: 0.001
+  val_every: 0
+  checkpoint_every: 25
+  keep_checkpoints: 1
+  threads: 1
+  loss: {kind: harmless}
+dataset:
+  augment:
+    crop: 96
+    hflip: true
+    vflip: true
+    colour: {enabled: true}

@@ -1,0 +1,122 @@
+"""The out-of-domain check: scenes the model never trained on, with composited snow, scored
+against their clean versions — and the change the model makes off the snow.
+
+Sources (each ``(N, H, W, 3)`` uint8, consecutive frames): held-out real SUBVO frames, and
+held-out renders re-palettised to other waters (:data:`PALETTES`). Each item is a window of
+``frames`` consecutive clean frames cropped to a snow mask's size, composed as the paper does
+(``clip(clean + M_t)``), with the exact snow region (``|M_t| > threshold`` levels).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..dataset.compose import add_snow
+
+#: fixed re-palettisations of a render, ``(gain RGB, gamma, offset RGB)``: other waters than the demo's
+PALETTES = {
+    "blue_water": ((0.55, 0.85, 1.25), 1.0, (0, 8, 20)),
+    "green_coastal": ((0.75, 1.2, 0.7), 0.85, (4, 10, 0)),
+    "warm_reef": ((1.35, 1.0, 0.75), 0.9, (12, 4, 0)),
+    "bright_shallow": ((1.3, 1.35, 1.3), 0.7, (10, 10, 10)),
+}
+
+
+def repalette(frames: np.ndarray, palette: tuple) -> np.ndarray:
+    """``(…, 3)`` uint8 → the same frames in another palette (``255 · gain · (v/255)^gamma + offset``)."""
+    gain, gamma, offset = (np.asarray(v, np.float64) for v in palette)
+    v = (np.arange(256) / 255.0)[:, None] ** gamma
+    lut = np.clip(np.rint(255.0 * v * gain + offset), 0, 255).astype(np.uint8)  # (256, 3)
+    return np.stack([lut[frames[..., c], c] for c in range(3)], axis=-1)
+
+
+@dataclass
+class OodItem:
+    """One scored window: ``snowy`` ``(T, h, w, 3)`` uint8, ``clean`` ``(h, w, 3)`` (the centre's),
+    ``snow`` ``(h, w)`` bool (the composed snow layer exceeds the threshold)."""
+
+    source: str
+    index: int
+    snowy: np.ndarray
+    clean: np.ndarray
+    snow: np.ndarray
+
+
+def ood_items(sources: dict[str, np.ndarray], masks: np.ndarray, *, per_source: int = 4, frames: int = 5,
+              threshold: float = 10.0, seed: int = 0) -> list[OodItem]:
+    """``per_source`` windows of each source, each under a different stretch of snow.
+
+    ``masks``: ``(P, N, h, w, 3)`` int16 snow mask sequences (patches); the windows' starts,
+    crop offsets, patch and mask start are drawn from ``seed``.
+    """
+    rng = np.random.default_rng(seed)
+    P, N, h, w, _ = masks.shape
+    items = []
+    for name, clip in sources.items():
+        n, H, W, _ = clip.shape
+        for k in range(per_source):
+            j0 = int(rng.integers(max(n - frames, 0) + 1))
+            y, x = int(rng.integers(H - h + 1)), int(rng.integers(W - w + 1))
+            p, m0 = int(rng.integers(P)), int(rng.integers(N - frames + 1))
+            js = np.clip(np.arange(j0, j0 + frames), 0, n - 1)
+            clean = clip[js, y:y + h, x:x + w]
+            snowy = np.stack([add_snow(np.ascontiguousarray(c), np.ascontiguousarray(masks[p, m0 + t]))
+                              for t, c in enumerate(clean)])
+            c = frames // 2
+            layer = snowy[c].astype(np.int16) - clean[c]
+            items.append(OodItem(name, k, snowy, np.ascontiguousarray(clean[c]), np.abs(layer).max(-1) > threshold))
+    return items
+
+
+def change_outside_snow(out: np.ndarray, inp: np.ndarray, snow: np.ndarray) -> dict:
+    """How much ``out`` differs from ``inp`` (``(h, w, 3)`` uint8) where ``snow`` (bool) is False:
+    ``psnr_off_snow`` (dB, 100 when equal) and ``colour_shift`` (grey levels: the largest
+    per-channel shift of the mean colour)."""
+    off = ~snow
+    if not off.any():
+        return {"psnr_off_snow": float("nan"), "colour_shift": float("nan")}
+    d = out.astype(np.float64)[off] - inp.astype(np.float64)[off]
+    mse = float(np.mean(d ** 2))
+    return {"psnr_off_snow": 100.0 if mse == 0 else min(100.0, 10 * np.log10(255.0 ** 2 / mse)),
+            "colour_shift": float(np.abs(d.mean(axis=0)).max())}
+
+
+def score_items(enhance, items: list[OodItem]) -> list[dict]:
+    """Per item: PSNR/SSIM of the snowy input and of ``enhance(snowy)`` (``(T, h, w, 3)`` →
+    ``(h, w, 3)`` uint8) against clean, and the output's change outside snow."""
+    from .groundtruth import psnr, ssim  # noqa: PLC0415
+
+    rows = []
+    for it in items:
+        out = enhance(it.snowy)
+        inp = it.snowy[len(it.snowy) // 2]
+        rows.append({"source": it.source, "index": it.index, "snow_fraction": float(it.snow.mean()),
+                     "input_psnr": psnr(inp, it.clean), "output_psnr": psnr(out, it.clean),
+                     "input_ssim": ssim(inp, it.clean), "output_ssim": ssim(out, it.clean),
+                     **change_outside_snow(out, inp, it.snow)})
+    return rows
+
+
+def summarize(rows: list[dict]) -> dict:
+    """The Done-when figures: mean gain, worst gain, mean and worst colour shift."""
+    gain = np.array([r["output_psnr"] - r["input_psnr"] for r in rows])
+    shift = np.array([r["colour_shift"] for r in rows])
+    return {"items": len(rows), "mean_psnr_gain_db": float(gain.mean()), "min_psnr_gain_db": float(gain.min()),
+            "mean_ssim_gain": float(np.mean([r["output_ssim"] - r["input_ssim"] for r in rows])),
+            "mean_colour_shift": float(shift.mean()), "max_colour_shift": float(shift.max()),
+            "mean_psnr_off_snow": float(np.mean([r["psnr_off_snow"] for r in rows]))}
+
+
+def model_enhancer(model, device: str = "cpu"):
+    """``(T, h, w, 3)`` uint8 → ``(h, w, 3)`` uint8 with a BVI-Mamba (untiled; the items are small)."""
+    import torch  # noqa: PLC0415
+
+    @torch.no_grad()
+    def run(frames: np.ndarray) -> np.ndarray:
+        x = torch.from_numpy(np.ascontiguousarray(frames)).permute(0, 3, 1, 2).float().div(127.5).sub(1)
+        y = model(x.unsqueeze(0).to(device))[0]
+        return ((y.clamp(-1, 1) + 1) * 127.5).round().byte().permute(1, 2, 0).cpu().numpy()
+
+    return run

@@ -1,0 +1,60 @@
+"""The training loss: the paper's plain L1, or ``harmless`` — L1 plus terms that make the model
+do no harm (identity off the snow), keep texture (image gradients) and find the snow (alpha).
+
+Every training pair is ``snowy = clip(clean + M_t)``, so the composed snow layer is exactly
+``snowy_centre − clean`` (after clipping): the loss reads ``M_t`` from the pair itself and needs
+nothing else from the dataset. A pixel is *snow* where ``|M_t|`` exceeds ``snow_threshold`` grey
+levels in any channel (the masks carry a few levels of sensor noise elsewhere), dilated by
+``dilate`` pixels to cover the flakes' soft edges.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+
+KINDS = ("l1", "harmless")
+
+
+def snow_region(centre: torch.Tensor, clean: torch.Tensor, threshold: float, dilate: int) -> torch.Tensor:
+    """``(B, 3, H, W)`` snowy centre and clean frame in [-1, 1] → ``(B, 1, H, W)`` float {0, 1}:
+    where the composed snow layer exceeds ``threshold`` grey levels (of 255), dilated."""
+    levels = (centre - clean).abs().amax(dim=1, keepdim=True) * 127.5
+    m = (levels > threshold).float()
+    if dilate > 0:
+        m = F.max_pool2d(m, 2 * dilate + 1, stride=1, padding=dilate)
+    return m
+
+
+def image_gradients(x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Forward differences along x and y of ``(B, C, H, W)``."""
+    return x[..., :, 1:] - x[..., :, :-1], x[..., 1:, :] - x[..., :-1, :]
+
+
+def training_loss(pred: torch.Tensor, clean: torch.Tensor, centre: torch.Tensor, alpha_logit: torch.Tensor | None,
+                  cfg: dict) -> tuple[torch.Tensor, dict]:
+    """The loss of a batch and its parts (floats, for the log).
+
+    ``pred``, ``clean``, ``centre`` (the snowy centre input): ``(B, 3, H, W)`` in [-1, 1];
+    ``alpha_logit``: the gated head's ``(B, 1, H, W)`` logits or None; ``cfg``: ``train.loss``.
+
+    ``l1``: ``mean |pred − clean|``. ``harmless``: that, plus ``identity ·`` the mean of
+    ``|pred − centre|`` over the pixels off the snow (the output must equal the input there),
+    plus ``texture ·`` L1 between the image gradients of ``pred`` and ``clean``, plus ``alpha ·``
+    binary cross-entropy of the predicted alpha against the snow region (gated head only).
+    """
+    l1 = F.l1_loss(pred, clean)
+    if cfg["kind"] == "l1":
+        return l1, {"l1": float(l1.detach())}
+    snow = snow_region(centre, clean, cfg["snow_threshold"], cfg["dilate"])
+    off = 1.0 - snow
+    identity = ((pred - centre).abs() * off).sum() / (off.sum() * pred.shape[1]).clamp_min(1.0)
+    (pgx, pgy), (cgx, cgy) = image_gradients(pred), image_gradients(clean)
+    texture = 0.5 * (F.l1_loss(pgx, cgx) + F.l1_loss(pgy, cgy))
+    loss = l1 + cfg["identity"] * identity + cfg["texture"] * texture
+    parts = {"l1": float(l1.detach()), "identity": float(identity.detach()), "texture": float(texture.detach())}
+    if alpha_logit is not None and cfg["alpha"] > 0:
+        bce = F.binary_cross_entropy_with_logits(alpha_logit.float(), snow)
+        loss = loss + cfg["alpha"] * bce
+        parts["alpha"] = float(bce.detach())
+    return loss, parts

@@ -1,0 +1,153 @@
+"""Pre-training the shipped weights: many scenes and waters, not the demo's one.
+
+The recipe (``config/pretrain.yaml``) names clean sources — frame stores of rendered scenes and
+real SUBVO frames (read in place, never copied) — and snow mask stores; sequences are planned
+over all of them exactly as the dataset stage plans (:func:`plan_sequence`) and composed on the
+fly with the colour augmentation of ``dataset.augment.colour``. Validation is the out-of-domain
+set (:mod:`marinesnow.metrics.ood`): held-out SUBVO frames and a held-out render in other
+palettes. ``--ship`` writes ``resources/weights/<preset>.pt`` and its JSON.
+
+    PYTHONPATH=src python -m marinesnow.train.pretrain --config config/pretrain.yaml --out results/pretrain --ship
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import shutil
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+import yaml
+
+from ..dataset.compose import ClipMeta, plan_sequence
+from ..dataset.manifest import manifest_tables
+from ..dataset.pairs import PairDataset
+from ..dataset.store import open_store
+from ..errors import UserError
+from ..metrics.ood import PALETTES, model_enhancer, ood_items, repalette, score_items, summarize
+from ..models.checkpoint import load_model
+from ..models.presets import model_config
+from ..models.weights import WEIGHTS_DIR, sha256_of
+from ..outputs import write_json
+from .config import TrainConfig
+from .loop import train
+
+
+def load_image_folder(folder: str | Path, start: int, stop: int, size: tuple[int, int]) -> np.ndarray:
+    """Frames ``[start, stop)`` of an image folder (sorted by name), resized to ``size`` (w, h):
+    ``(N, h, w, 3)`` uint8 RGB."""
+    import cv2  # noqa: PLC0415
+
+    files = sorted(p for p in Path(folder).iterdir() if p.suffix.lower() in (".jpg", ".jpeg", ".png"))[start:stop]
+    if not files:
+        raise UserError(folder, f"has no images in [{start}, {stop})")
+    out = np.empty((len(files), size[1], size[0], 3), np.uint8)
+    for k, f in enumerate(files):
+        im = cv2.imread(str(f), cv2.IMREAD_COLOR)
+        if im is None:
+            raise UserError(f, "is not a readable image")
+        out[k] = cv2.resize(im, size, interpolation=cv2.INTER_AREA)[:, :, ::-1]
+    return out
+
+
+def _sources(spec: list[dict], root: Path) -> dict[str, np.ndarray]:
+    """``{name: (N, H, W, 3) uint8}`` of a recipe's source list (``store`` or ``images`` entries)."""
+    out = {}
+    for s in spec:
+        if "store" in s:
+            arr = open_store(root / s["store"], np.uint8)
+            a, b = s.get("frames", [0, arr.shape[0]])
+            arr = arr[a:b]
+        else:
+            a, b = s.get("frames", [0, 10 ** 9])
+            arr = load_image_folder(root / s["images"], a, b, tuple(s.get("size", [640, 360])))
+        if "palette" in s:
+            arr = repalette(np.asarray(arr), PALETTES[s["palette"]])
+        out[s["name"]] = arr
+    return out
+
+
+def pretrain_data(doc: dict, root: Path, frames: int):
+    """The training Dataset, the validation items and the manifest hash of a recipe."""
+    p = doc["pretrain"]
+    clean = _sources(p["train_sources"], root)
+    mask_arrays = [open_store(root / m, np.int16) for m in p["masks"]]
+    masks = {f"m{a}/p{k}": arr[k] for a, arr in enumerate(mask_arrays) for k in range(arr.shape[0])}
+    rng = np.random.default_rng(int(p.get("seed", 0)))
+    cm = [ClipMeta(n, a.shape[0], a.shape[2], a.shape[1]) for n, a in clean.items()]
+    mm = [ClipMeta(n, a.shape[0], a.shape[2], a.shape[1]) for n, a in masks.items()]
+    plans = [("train", plan_sequence(rng, cm, mm, int(p["length"]), "pingpong")) for _ in range(int(p["sequences"]))]
+    pairs, seqs = manifest_tables(plans)
+    manifest_hash = hashlib.sha256(json.dumps([[s, repr(q)] for s, q in plans]).encode()).hexdigest()
+    val_masks = open_store(root / p["val_masks"], np.int16) if p.get("val_masks") else mask_arrays[0]
+    val = ood_items(_sources(p["val_sources"], root), np.asarray(val_masks), per_source=int(p["val_per_source"]),
+                    frames=frames, seed=int(p.get("seed", 0)) + 1)
+    return (pairs, seqs, clean, masks), val, manifest_hash
+
+
+class ItemDataset(torch.utils.data.Dataset):
+    """OOD items as ``(frames (T, 3, h, w), clean (3, h, w))`` floats in [0, 1] (validation)."""
+
+    def __init__(self, items):
+        self.items = items
+
+    def __len__(self):
+        return len(self.items)
+
+    def __getitem__(self, i):
+        it = self.items[i]
+        return (torch.from_numpy(it.snowy).permute(0, 3, 1, 2).float() / 255,
+                torch.from_numpy(it.clean).permute(2, 0, 1).float() / 255)
+
+
+def run(config: str | Path, out: str | Path, ship: bool = False, root: str | Path = ".") -> dict:
+    root, out = Path(root), Path(out)
+    doc = yaml.safe_load(Path(config).read_text())
+    cfg = TrainConfig.from_config(doc, where=str(config))
+    frames = model_config(cfg.preset, cfg.model).frames
+    (pairs, seqs, clean, masks), val, manifest_hash = pretrain_data(doc, root, frames)
+    train_ds = PairDataset(pairs, seqs, clean, masks, split="train", frames=frames, crop=cfg.patch,
+                           hflip=cfg.hflip, vflip=cfg.vflip, seed=cfg.seed, colour=cfg.colour)
+    summary = train(train_ds, ItemDataset(val), out, cfg, value_range=(0.0, 1.0), resume="auto",
+                    data_id=manifest_hash)
+    model = load_model(out / "model.pt")
+    rows = score_items(model_enhancer(model), val)
+    ood = summarize(rows)
+    command = f"PYTHONPATH=src python -m marinesnow.train.pretrain --config {config} --out {out}" + \
+        (" --ship" if ship else "")
+    info = {"preset": cfg.preset, "model_config": summary["model_config"], "train_config": cfg.to_dict(),
+            "recipe": doc, "manifest_sha256": manifest_hash, "steps": summary["steps"],
+            "train_seconds": summary["train_seconds"], "device": summary["device"],
+            "validation": {k: summary.get(k) for k in ("val_psnr", "val_ssim", "input_psnr", "input_ssim")},
+            "out_of_domain": ood, "out_of_domain_items": rows, "command": command}
+    write_json(out / "pretrain.json", info)
+    if ship:
+        WEIGHTS_DIR.mkdir(parents=True, exist_ok=True)
+        dst = WEIGHTS_DIR / f"{cfg.preset}.pt"
+        shutil.copyfile(out / "model.pt", dst)
+        write_json(WEIGHTS_DIR / f"{cfg.preset}.json", {"file": dst.name, "sha256": sha256_of(dst), **info})
+    return info
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m marinesnow.train.pretrain", description=__doc__.splitlines()[0])
+    ap.add_argument("--config", default="config/pretrain.yaml")
+    ap.add_argument("--out", default="results/pretrain")
+    ap.add_argument("--ship", action="store_true", help="write resources/weights/<preset>.pt and .json")
+    ap.add_argument("--root", default=".", help="the folder the recipe's paths are relative to")
+    args = ap.parse_args(argv)
+    try:
+        info = run(args.config, args.out, args.ship, args.root)
+    except UserError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    print(json.dumps(info["out_of_domain"], indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
