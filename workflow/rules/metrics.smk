@@ -8,13 +8,18 @@ METRICS = config["metrics"]
 METRICS_METHODS = list((config.get("enhance") or {}).get("methods") or {"none": {}})
 METRICS_SEQUENCES = list(config["eval_sequences"])
 # Ground-truth files a recording folder may hold beside its video (the simulator writes them all).
-GT_FILES = {"clean": "clean.mkv", "poses": "poses.txt", "intrinsics": "intrinsics.json", "depth": "depth.npz"}
+GT_FILES = {"clean": "clean.mkv", "poses": "poses.txt", "intrinsics": "intrinsics.json", "depth": "depth.npz",
+            "snow": "snow.npz"}
+# 'clean': the clean twin measured like a method (the ceiling), on the sequences that have one.
+METRICS_METHODS = METRICS_METHODS + ["clean"]
 
 
 def metrics_video(method, sequence):
-    """Method 'none' is the evaluation clip itself; any other its enhanced video."""
+    """Method 'none' is the evaluation clip itself, 'clean' its clean twin; any other its enhanced video."""
     if method == "none":
         return f"results/clips/eval/{sequence}.mkv"
+    if method == "clean":
+        return _ground_truth_files(sequence)["clean"]
     return f"results/enhanced/{method}/{sequence}.mkv"
 
 
@@ -40,13 +45,14 @@ def metrics_inputs(wildcards):
     return {
         "video": metrics_video(wildcards.method, wildcards.sequence),
         "sidecar": f"results/clips/eval/{wildcards.sequence}.json",
+        "snowy": f"results/clips/eval/{wildcards.sequence}.mkv",
         **_ground_truth_files(wildcards.sequence),
     }
 
 
 def metrics_outputs(name="metrics.json"):
-    return expand("results/metrics/{method}/{sequence}/{name}", method=METRICS_METHODS,
-                  sequence=METRICS_SEQUENCES, name=name)
+    return [f"results/metrics/{m}/{s}/{name}" for m in METRICS_METHODS for s in METRICS_SEQUENCES
+            if m != "clean" or "clean" in _ground_truth_files(s)]
 
 
 rule metrics:

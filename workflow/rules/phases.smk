@@ -72,6 +72,8 @@ rule dvc_views:
                     w = csv.writer(out)
                     w.writerow(["frame", "method", column])
                     for method in METRICS_METHODS:
+                        if not Path(f"results/metrics/{method}/{sequence}/frames.csv").exists():
+                            continue  # 'clean' where the sequence has no clean twin
                         with open(f"results/metrics/{method}/{sequence}/frames.csv", newline="") as f:
                             w.writerows([r["frame"], method, r[column]] for r in csv.DictReader(f) if r[column])
         Path(log[0]).write_text(f"{len(figures)} rows of figures, {len(params.columns) * len(METRICS_SEQUENCES)} plot tables\n")

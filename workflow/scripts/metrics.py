@@ -10,8 +10,9 @@ with logs.rule(snakemake) as log:
                                       seed=int(snakemake.params.seed))
     clip = json.loads(open(inp.sidecar).read())
     gt = {key: inp[key] for key in snakemake.params.ground_truth}
-    res = evaluate(inp.video, out.metrics.rsplit("/", 1)[0], opts, gt_files=gt,
-                   first_frame=int(clip["first_frame_index"]),
+    first = int(clip["first_frame_index"])
+    res = evaluate(inp.video, out.metrics.rsplit("/", 1)[0], opts, gt_files=gt, first_frame=first,
+                   input_video=inp.snowy, skip=first if wc.method == "clean" else 0,
                    labels={"sequence": wc.sequence, "method": wc.method})
     m = res["metrics"]
     log.info("%s / %s: %.0f keypoints/frame, %.0f inlier matches/pair, %d/%d SfM images, %d dense points",

@@ -35,6 +35,7 @@ from ..errors import UserError
 from ..metrics import dense as dense_mod
 from ..metrics import features as feat_mod
 from ..metrics import groundtruth as gt_mod
+from ..metrics import harm as harm_mod
 from ..metrics import sfm as sfm_mod
 from ..outputs import atomic_output, write_json
 from .trajectory import Trajectory, read_trajectory, write_tum
@@ -212,7 +213,8 @@ SUMMARY_KEYS = [
     "sfm_images", "sfm_registered", "sfm_registered_fraction", "sfm_points", "sfm_mean_track_length",
     "sfm_reprojection_error_px", "dense_points", "psnr", "ssim", "ate_rmse", "ate_unit", "rpe_trans_rmse",
     "rpe_rot_rmse_deg", "dense_accuracy_median", "dense_completeness", "dense_fscore", "dense_within_depth_tol",
-    "time_total_s",
+    "keypoints_snow_per_frame", "keypoints_scene_per_frame", "matches_inlier_snow_per_pair",
+    "matches_inlier_scene_per_pair", "psnr_off_snow_vs_input", "colour_shift_off_snow", "time_total_s",
 ]
 
 
@@ -224,13 +226,17 @@ def _sfm_indices(n: int, stride: int, cap: int) -> list[int]:
 
 
 def evaluate(video: str | os.PathLike, out_dir: str | os.PathLike, opts: MetricsOptions,
-             gt_files: dict | None = None, fps=None, first_frame: int = 0, labels: dict | None = None) -> dict:
+             gt_files: dict | None = None, fps=None, first_frame: int = 0, labels: dict | None = None,
+             input_video=None, skip: int = 0) -> dict:
     """Measure ``video`` and write the outputs listed in the module docstring into ``out_dir``.
 
     ``gt_files``: optional paths ``clean``, ``poses``, ``intrinsics``, ``depth`` (see
     :func:`load_ground_truth`); ``first_frame``: the recording frame index of the video's
     first frame (to find it in the ground truth); ``labels``: e.g. sequence and method names
-    for the JSON. Returns the content of ``metrics.json``.
+    for the JSON; ``input_video``: the snowy video the method was given (for the change outside
+    snow, :mod:`marinesnow.metrics.harm`; ``gt_files["snow"]``, the renderer's snow layer, says
+    where the snow is); ``skip``: frames of ``video`` before the sequence's first (the clean
+    twin is a whole recording). Returns the content of ``metrics.json``.
     """
     import cv2
 
@@ -241,19 +247,22 @@ def evaluate(video: str | os.PathLike, out_dir: str | os.PathLike, opts: Metrics
     t_all = time.perf_counter()
 
     t0 = time.perf_counter()
-    images, fps = _decode(video, fps, opts.max_frames)
+    gt_files = dict(gt_files or {})
+    snow = gt_files.pop("snow", None)
+    images, fps = _decode(video, fps, opts.max_frames, skip)
     n = len(images)
     h, w = images[0].shape[:2]
     frames = [first_frame + i for i in range(n)]
-    gt = load_ground_truth(n, first_frame, fps, w, h, **(gt_files or {}))
+    gt = load_ground_truth(n, first_frame, fps, w, h, **gt_files)
+    regions, inputs = harm_mod.harm_inputs(images, frames, fps, snow, input_video)
     timings["decode"] = time.perf_counter() - t0
     log.info("%s: %d frames %dx%d at %s fps (%.1f s to decode)", video, n, w, h, fps, timings["decode"])
 
     # 1. keypoints and frame-to-frame matches
     t0 = time.perf_counter()
     fidx = list(range(0, n, max(1, opts.features_stride)))
-    rows = feat_mod.keypoints_per_frame((images[i] for i in fidx), opts.features, gt.K)
-    feats = feat_mod.summarize(rows)
+    rows = feat_mod.keypoints_per_frame((images[i] for i in fidx), opts.features, gt.K, [regions[i] for i in fidx])
+    feats = {**feat_mod.summarize(rows), **harm_mod.harm_metrics(images, inputs, regions, rows)}
     timings["features"] = time.perf_counter() - t0
     log.info("features: %.0f keypoints/frame, %.0f raw / %.0f inlier matches per pair (%.1f s)",
              feats["keypoints_per_frame"], feats["matches_raw_per_pair"], feats["matches_inlier_per_pair"],
@@ -290,7 +299,7 @@ def evaluate(video: str | os.PathLike, out_dir: str | os.PathLike, opts: Metrics
         **(labels or {}), "video": str(video), "fps": str(fps), "first_frame": first_frame, "width": w, "height": h,
         "detector": opts.features.describe(), "sfm_frames": [frames[i] for i in sidx],
         "sfm_registered_frames": rec.registered,
-        "ground_truth": {k: (str(v) if v is not None else None) for k, v in (gt_files or {}).items()},
+        "ground_truth": {k: (str(v) if v is not None else None) for k, v in {**gt_files, "snow": snow}.items()},
         "metrics": _clean_json(metrics), "timings_s": {k: round(v, 3) for k, v in timings.items()},
         "options": opts.to_json(),
     }
@@ -300,10 +309,11 @@ def evaluate(video: str | os.PathLike, out_dir: str | os.PathLike, opts: Metrics
     return result
 
 
-def _decode(video, fps, max_frames: int) -> tuple[list[np.ndarray], Fraction]:
-    """The frames of ``video`` (at most ``max_frames``; 0: all) and its fps; at least 2 frames."""
+def _decode(video, fps, max_frames: int, skip: int = 0) -> tuple[list[np.ndarray], Fraction]:
+    """The frames of ``video`` after the first ``skip`` (at most ``max_frames``; 0: all) and its
+    fps; at least 2 frames."""
     fps = Fraction(probe(video, fps).fps)
-    images = [f.image for f in read_frames(video, fps=fps)]
+    images = [f.image for f in read_frames(video, fps=fps)][skip:]
     if max_frames:
         images = images[:max_frames]
     if len(images) < 2:

@@ -3,6 +3,9 @@
 Rows come from the ``metrics.json`` of each pair. Beside the raw figures, ``*_vs_none``
 columns give the ratio to the same sequence without enhancement (method ``none``), the
 paper's way of reading its Table I (dense points: none 893,076 → ours 1,142,521.5 = 1.28).
+Where the sequence has a clean twin (method ``clean``, the ceiling), ``*_recovered`` columns
+give each method's share of the snow's damage recovered, ``(method − none) / (clean − none)``
+(1: as good as no snow at all; 0: no better than the input; negative: worse than the input).
 """
 
 from __future__ import annotations
@@ -20,6 +23,9 @@ from .evaluate import SUMMARY_KEYS
 
 #: Columns compared with method ``none`` of the same sequence.
 RATIO_KEYS = ["dense_points", "keypoints_per_frame", "matches_inlier_per_pair", "sfm_points"]
+#: Columns whose share of the snow's damage recovered is given (against ``none`` and ``clean``).
+RECOVERED_KEYS = ["dense_points", "matches_inlier_per_pair", "matches_inlier_scene_per_pair",
+                  "keypoints_scene_per_frame", "psnr", "ssim"]
 
 
 def load_rows(files: list[str | os.PathLike]) -> list[dict]:
@@ -52,9 +58,27 @@ def summary_table(files: list[str | os.PathLike]) -> pd.DataFrame:
             (float(v) / base[s]) if s in base.index and v is not None and base[s] and np.isfinite(base[s]) else None
             for s, v in zip(df["sequence"], df[key])
         ]
-    order = df["method"].map(lambda m: (m != "none", m))
+    for key in RECOVERED_KEYS:
+        if key not in df:
+            continue
+        base = df[df["method"] == "none"].set_index("sequence")[key].astype(float)
+        top = df[df["method"] == "clean"].set_index("sequence")[key].astype(float)
+        df[f"{key}_recovered"] = [_share(v, base.get(s), top.get(s)) for s, v in zip(df["sequence"], df[key])]
+    # none first, the ceiling (clean) last
+    order = df["method"].map(lambda m: (m != "none", m == "clean", m))
     df = df.assign(_o=order).sort_values(["sequence", "_o"]).drop(columns="_o").reset_index(drop=True)
     return df
+
+
+def _share(value, none, clean) -> float | None:
+    """``(value − none) / (clean − none)``, or None where undefined."""
+    try:
+        v, a, b = float(value), float(none), float(clean)
+    except (TypeError, ValueError):
+        return None
+    if not all(np.isfinite([v, a, b])) or abs(b - a) < 1e-9:
+        return None
+    return (v - a) / (b - a)
 
 
 def write_summary(files: list[str | os.PathLike], csv_path: str | os.PathLike, json_path: str | os.PathLike) -> pd.DataFrame:
@@ -64,5 +88,5 @@ def write_summary(files: list[str | os.PathLike], csv_path: str | os.PathLike, j
         df.to_csv(tmp, index=False)
     records = json.loads(df.to_json(orient="records"))
     write_json(json_path, {"columns": list(df.columns), "rows": records,
-                           "ratio_keys": RATIO_KEYS, "n_rows": len(records)})
+                           "ratio_keys": RATIO_KEYS, "recovered_keys": RECOVERED_KEYS, "n_rows": len(records)})
     return df

@@ -3,7 +3,10 @@
 The analogue of the paper's Table I (average dense-map points per method) beside the other
 SLAM-relevance figures, averaged over the evaluation sequences, one line per method saying
 what it does to mapping and tracking compared with no enhancement, and a chart of the same
-ratios. Built from ``results/metrics/summary.json`` only.
+ratios. The clean twin (method ``clean``) is the ceiling; ``recovered`` is each method's share
+of the snow's damage recovered, ``(method − none) / (clean − none)``. A method that changes the
+scene off the snow (:data:`HARM_PSNR_DB`, :data:`HARM_COLOUR_LEVELS`) is flagged. Built from
+``results/metrics/summary.json`` only.
 """
 
 from __future__ import annotations
@@ -24,7 +27,20 @@ COLUMNS = [
     ("psnr", "PSNR (dB)", "{:.2f}", +1),
     ("ssim", "SSIM", "{:.4f}", +1),
     ("ate_rmse", "ATE RMSE", "{:.3g}", -1),
+    ("dense_points_recovered", "dense recovered", "{:.0%}", +1),
+    ("matches_inlier_per_pair_recovered", "inliers recovered", "{:.0%}", +1),
+    ("matches_inlier_scene_per_pair", "scene inliers / pair", "{:.0f}", +1),
+    ("keypoints_scene_per_frame", "scene keypoints / frame", "{:.0f}", 0),
+    ("keypoints_snow_per_frame", "snow keypoints / frame", "{:.0f}", -1),
+    ("psnr_off_snow_vs_input", "off-snow PSNR vs input (dB)", "{:.1f}", 0),
+    ("colour_shift_off_snow", "colour shift off snow", "{:.2f}", -1),
 ]
+#: A method changes the scene when, off the snow, its output is further from its input than the
+#: clean twin is (where there is one; else than this PSNR in dB), or shifts the mean colour by
+#: more than this (grey levels).
+HARM_PSNR_DB = 40.0
+HARM_COLOUR_LEVELS = 2.0
+CEILING = "clean"
 #: The ratios to no enhancement that the verdict and the chart use.
 RATIOS = [("dense_points", "dense points", "mapping"),
           ("matches_inlier_per_pair", "inlier matches", "tracking"),
@@ -60,10 +76,10 @@ def _pct(r: float | None) -> str:
 
 def verdicts(table_: dict[str, dict], kinds: dict[str, str]) -> list[tuple[str, bool]]:
     """Sentences (text, good) saying what each method does to SLAM, learned models first."""
-    others = [m for m in table_ if m != "none"]
+    others = [m for m in table_ if m not in ("none", CEILING)]
     if "none" not in table_ or not others:
         return []
-    out = []
+    out = harm_flags(table_, others)
     for key, label, role in RATIOS[:2]:
         scored = [(table_[m][f"ratio_{key}"], m) for m in others if table_[m][f"ratio_{key}"] is not None]
         if not scored:
@@ -83,9 +99,22 @@ def verdicts(table_: dict[str, dict], kinds: dict[str, str]) -> list[tuple[str, 
     return out
 
 
+def harm_flags(table_: dict[str, dict], methods: list[str]) -> list[tuple[str, bool]]:
+    """A (text, False) line for each method that changes the scene off the snow."""
+    out = []
+    bar = (table_.get(CEILING) or {}).get("psnr_off_snow_vs_input") or HARM_PSNR_DB
+    for m in methods:
+        ps, cs = table_[m].get("psnr_off_snow_vs_input"), table_[m].get("colour_shift_off_snow")
+        if (ps is not None and ps < bar) or (cs is not None and cs > HARM_COLOUR_LEVELS):
+            out.append((f"{m} changes the scene off the snow: {fmt(ps, '{:.1f}')} dB from its input (the bar: "
+                        f"{bar:.1f} dB), mean colour shifted by {fmt(cs, '{:.2f}')} grey levels (the bar: "
+                        f"{HARM_COLOUR_LEVELS:.0f}).", False))
+    return out
+
+
 def _chart(table_: dict[str, dict]) -> str:
     plt = pyplot()
-    methods = [m for m in table_ if m != "none"]
+    methods = [m for m in table_ if m not in ("none", CEILING)]
     fig, ax = plt.subplots(figsize=(max(5.0, 1.6 * len(methods) + 2), 3.0), dpi=100)
     width = 0.8 / len(RATIOS)
     for j, (key, label, role) in enumerate(RATIOS):
@@ -117,7 +146,7 @@ def render(files: list[str], ctx) -> str:
             "snow, but only together with more inliers. PSNR, SSIM and ATE need ground truth (rendered "
             "footage has it). Details per sequence below.</p>"]
     said = verdicts(tab, kinds)
-    headline = [(t, g) for t, g in said if t.startswith(("Best for", "For "))]
+    headline = [(t, g) for t, g in said if t.startswith(("Best for", "For ")) or " changes the scene " in t]
     body += [f'<p class="verdict{"" if good else " bad"}">{esc(text)}</p>' for text, good in headline]
     per_method = [t for t, _ in said if (t, _) not in headline]
     if per_method:
@@ -133,7 +162,8 @@ def render(files: list[str], ctx) -> str:
     units = {r.get("ate_unit") for r in rows if r.get("ate_rmse") is not None}
     ate = f"ATE RMSE ({units.pop()})" if len(units) == 1 and None not in units else "ATE RMSE"
     header = ["method"] + [ate if k == "ate_rmse" else h for k, h, _, _ in COLUMNS] + ["dense vs none"]
-    body.append(table(header, [[f"{m} (ours)" if kinds.get(m) == "model" else m]
+    label = {CEILING: "clean twin (ceiling)"}
+    body.append(table(header, [[f"{m} (ours)" if kinds.get(m) == "model" else label.get(m, m)]
                                + [fmt(tab[m][k], f) for k, _, f, _ in COLUMNS]
                                + [fmt(tab[m]["ratio_dense_points"], "{:.3f}×")] for m in names],
                       left=1, best=best))

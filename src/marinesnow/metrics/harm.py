@@ -1,0 +1,99 @@
+"""Harm and the snow/scene split: what a method changed where there is no snow, and which
+keypoints and inliers sit on snow rather than on the scene.
+
+The snow region of a frame is the renderer's snow layer where there is one (``snow.npz``
+``alpha`` > ``ALPHA_SNOW``), else a detection on the snowy input: pixels more than
+``DETECT_LEVELS`` grey levels brighter than their 7×7 median (marine snow is small bright
+blobs), grown by ``GROW_PX``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .ood import change_outside_snow
+
+ALPHA_SNOW = 0.02  # the renderer's alpha above which a pixel is snow (as issue 14 splits)
+DETECT_LEVELS = 12
+GROW_PX = 2
+
+
+def read_snow_alpha(path, frames: list[int]) -> dict[int, np.ndarray]:
+    """``{frame: (H, W) bool}`` snow region of the renderer's ``snow.npz`` for recording ``frames``."""
+    with np.load(path) as z:
+        alpha = z["alpha"]
+    thr = ALPHA_SNOW * 255
+    return {f: alpha[f] > thr for f in frames if 0 <= f < len(alpha)}
+
+
+def detect_snow(img: np.ndarray) -> np.ndarray:
+    """``(H, W, 3)`` uint8 → ``(H, W)`` bool: bright blobs against their 7×7 median, grown."""
+    import cv2  # noqa: PLC0415
+
+    grey = cv2.cvtColor(img, cv2.COLOR_RGB2GRAY)
+    bright = grey.astype(np.int16) - cv2.medianBlur(grey, 7) > DETECT_LEVELS
+    k = np.ones((2 * GROW_PX + 1, 2 * GROW_PX + 1), np.uint8)
+    return cv2.dilate(bright.astype(np.uint8), k) > 0
+
+
+def on_region(points: np.ndarray, region: np.ndarray) -> np.ndarray:
+    """``(N, 2)`` pixel positions (x, y) → ``(N,)`` bool: inside ``region`` ``(H, W)``."""
+    if len(points) == 0:
+        return np.zeros(0, bool)
+    h, w = region.shape
+    x = np.clip(np.rint(points[:, 0]).astype(int), 0, w - 1)
+    y = np.clip(np.rint(points[:, 1]).astype(int), 0, h - 1)
+    return region[y, x]
+
+
+def change_metrics(outputs: list[np.ndarray], inputs: list[np.ndarray], regions: list[np.ndarray]) -> dict:
+    """Mean over frames of the change outside snow (:func:`change_outside_snow`) of ``outputs``
+    against ``inputs`` (the snowy frames the method was given)."""
+    rows = [change_outside_snow(o, i, r) for o, i, r in zip(outputs, inputs, regions)]
+    if not rows:
+        return {}
+    ps = np.array([r["psnr_off_snow"] for r in rows])
+    # the mean colour over the whole sequence: a shift of the palette, not per-frame noise
+    return {"psnr_off_snow_vs_input": float(np.nanmean(ps)),
+            "colour_shift_off_snow": float(np.nanmax([r["colour_shift"] for r in rows]))}
+
+
+def split_summary(rows: list[dict]) -> dict:
+    """Means of the per-frame on-snow / on-scene keypoint and inlier counts (where present)."""
+    out = {}
+    for key in ("keypoints_snow", "keypoints_scene", "inliers_snow", "inliers_scene"):
+        v = [r[key] for r in rows if r.get(key) is not None]
+        if v:
+            name = key.replace("inliers", "matches_inlier") + ("_per_frame" if key.startswith("key") else "_per_pair")
+            out[name] = float(np.mean(v))
+    return out
+
+
+def harm_inputs(images: list[np.ndarray], frames: list[int], fps, snow=None, input_video=None):
+    """The snow region of each frame and the snowy frames the method was given (None if unknown).
+
+    ``snow``: the renderer's ``snow.npz`` (its alpha is the region); else the region is detected
+    on the input frames (``input_video``, else ``images`` themselves).
+    """
+    inputs = None
+    if input_video is not None:
+        from ..clips.video import read_frames  # noqa: PLC0415
+
+        inputs = [f.image for f in read_frames(input_video, fps=fps)][:len(images)]
+        if len(inputs) != len(images) or inputs[0].shape != images[0].shape:
+            inputs = None
+    if snow is not None:
+        alpha = read_snow_alpha(snow, frames)
+        regions = [alpha.get(f) for f in frames]
+        if all(r is not None and r.shape == images[0].shape[:2] for r in regions):
+            return regions, inputs
+    return [detect_snow(im) for im in (inputs or images)], inputs
+
+
+def harm_metrics(images, inputs, regions, rows) -> dict:
+    """The split of keypoints/inliers (``rows`` from ``keypoints_per_frame`` with regions) and
+    the change outside snow against the inputs (when known)."""
+    out = split_summary(rows)
+    if inputs is not None:
+        out.update(change_metrics(images, inputs, regions))
+    return out

@@ -1,0 +1,51 @@
+"""The snow/scene split, the change outside snow, the recovered shares and the harm flag."""
+
+import json
+
+import numpy as np
+
+from marinesnow.metrics.features import FeatureOptions, keypoints_per_frame
+from marinesnow.metrics.harm import change_metrics, detect_snow, on_region, split_summary
+from marinesnow.metrics.summary import _share
+from marinesnow.report.summary import harm_flags, method_table
+
+
+def test_on_region_and_detect_snow():
+    region = np.zeros((10, 10), bool)
+    region[2:4, 5:7] = True
+    assert on_region(np.array([[5.2, 2.9], [0.0, 0.0], [6.4, 3.4]]), region).tolist() == [True, False, True]
+    img = np.full((40, 40, 3), 60, np.uint8)
+    img[20:22, 10:12] = 200  # a flake
+    snow = detect_snow(img)
+    assert snow[20, 10] and snow[18, 10] and not snow[5, 30]
+
+
+def test_keypoints_split_adds_up():
+    rng = np.random.default_rng(0)
+    base = (rng.random((120, 160, 3)) * 255).astype(np.uint8)
+    frames = [base, np.roll(base, 2, axis=1)]
+    region = np.zeros((120, 160), bool)
+    region[:, :80] = True
+    rows = keypoints_per_frame(frames, FeatureOptions(), None, [region, region])
+    for r in rows:
+        assert r["keypoints_snow"] + r["keypoints_scene"] == r["keypoints"]
+    assert rows[1]["inliers_snow"] + rows[1]["inliers_scene"] == rows[1]["matches_inlier"]
+    s = split_summary(rows)
+    assert set(s) >= {"keypoints_snow_per_frame", "matches_inlier_scene_per_pair"}
+
+
+def test_change_metrics_and_shares():
+    inp = np.full((8, 8, 3), 100, np.uint8)
+    region = np.zeros((8, 8), bool)
+    assert change_metrics([inp], [inp], [region]) == {"psnr_off_snow_vs_input": 100.0, "colour_shift_off_snow": 0.0}
+    assert change_metrics([inp + 3], [inp], [region])["colour_shift_off_snow"] == 3.0
+    assert _share(150, 100, 200) == 0.5 and _share(90, 100, 200) == -0.1 and _share(1, 1, 1) is None
+
+
+def test_report_flags_a_method_that_changes_the_scene():
+    rows = [{"sequence": "s", "method": "none", "psnr_off_snow_vs_input": 100.0, "colour_shift_off_snow": 0.0},
+            {"sequence": "s", "method": "clean", "psnr_off_snow_vs_input": 34.0, "colour_shift_off_snow": 1.0},
+            {"sequence": "s", "method": "good", "psnr_off_snow_vs_input": 45.0, "colour_shift_off_snow": 0.3},
+            {"sequence": "s", "method": "tint", "psnr_off_snow_vs_input": 30.0, "colour_shift_off_snow": 6.0}]
+    flags = harm_flags(method_table(json.loads(json.dumps(rows))), ["good", "tint"])
+    assert len(flags) == 1 and flags[0][0].startswith("tint changes the scene")

@@ -1,0 +1,72 @@
+"""train.loss: the paper's L1 and the harmless loss; the gated head; colour augmentation."""
+
+import numpy as np
+import pytest
+import torch
+import torch.nn.functional as F
+
+from marinesnow.dataset.compose import add_snow
+from marinesnow.dataset.pairs import _recolour, colour_lut
+from marinesnow.models.bvimamba import build_model
+from marinesnow.models.presets import model_config
+from marinesnow.train.config import TrainConfig
+from marinesnow.train.loss import snow_region, training_loss
+
+
+def _pair(seed=0):
+    g = torch.Generator().manual_seed(seed)
+    clean = torch.rand(2, 3, 24, 24, generator=g) * 1.6 - 0.8
+    centre = clean.clone()
+    centre[:, :, 5:9, 5:9] += 0.5  # one flake
+    return clean, centre
+
+
+def test_l1_is_the_papers_loss():
+    clean, centre = _pair()
+    cfg = {**TrainConfig().loss, "kind": "l1"}
+    loss, parts = training_loss(centre, clean, centre, None, cfg)
+    assert loss.item() == pytest.approx(F.l1_loss(centre, clean).item())
+    assert set(parts) == {"l1"}
+
+
+def test_snow_region_is_where_the_layer_is():
+    clean, centre = _pair()
+    m = snow_region(centre, clean, threshold=10, dilate=1)
+    assert m[:, :, 5:9, 5:9].eq(1).all() and m[:, :, 4:10, 4:10].sum() == 2 * 36
+    assert m.sum() == 2 * 36
+
+
+def test_harmless_penalises_a_change_off_the_snow_not_on_it():
+    clean, centre = _pair()
+    cfg = TrainConfig().loss
+    restored = clean.clone()  # removes the flake exactly: identity term 0
+    _, parts = training_loss(restored, clean, centre, None, cfg)
+    assert parts["identity"] == pytest.approx(0.0, abs=1e-7)
+    tinted = restored + torch.tensor([0.0, 0.0, 0.05]).view(1, 3, 1, 1)  # a colour cast everywhere
+    loss_t, parts_t = training_loss(tinted, clean, centre, None, cfg)
+    assert parts_t["identity"] == pytest.approx(0.05 / 3, rel=1e-4)
+    assert loss_t > training_loss(restored, clean, centre, None, cfg)[0]
+
+
+def test_gated_head_starts_near_identity_and_old_configs_keep_the_image_head():
+    torch.manual_seed(0)
+    m = build_model("tiny").eval()
+    assert m.config.head == "gated"
+    x = torch.rand(1, 5, 3, 40, 56) * 2 - 1
+    with torch.no_grad():
+        out, logit = m(x, return_alpha=True)
+    assert logit.shape == (1, 1, 40, 56)
+    assert (out - x[:, 2]).abs().max() < 0.05  # alpha ≈ σ(-4): the input passes nearly untouched
+    old = {k: v for k, v in model_config("tiny").to_dict().items() if k not in ("head", "alpha_bias")}
+    assert model_config("tiny", {}).__class__.from_dict(old).head == "image"  # model files without the key
+
+
+def test_colour_augmentation_keeps_the_snow_layer_exact():
+    rng = np.random.default_rng(1)
+    clean = rng.integers(0, 256, (16, 16, 3), dtype=np.uint8)
+    mask = rng.integers(-20, 120, (16, 16, 3)).astype(np.int16)
+    lut = colour_lut(np.random.default_rng(2), TrainConfig().colour)
+    recoloured = _recolour(clean, lut)
+    assert not np.array_equal(recoloured, clean)
+    snowy = add_snow(recoloured, mask)
+    assert np.array_equal(snowy, np.clip(recoloured.astype(int) + mask, 0, 255))
