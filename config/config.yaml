@@ -102,6 +102,7 @@ dataset:
 # schema's default (preset paper, lr 1e-4, batch 1, 20 epochs; patches from dataset.augment.crop).
 train:
   preset: tiny
+  init: shipped              # fine-tune the shipped pre-trained weights (resources/weights/tiny.pt)
   steps: 200
   epochs: null
   batch_size: 2

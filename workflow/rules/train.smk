@@ -36,3 +36,4 @@ rule train:
 
 if HAS_DATASET:
     REPORT_SECTIONS["train"] = ["results/train/log.csv", "results/train/summary.json"]
+    REPORT_SECTIONS["weights"] = [f"resources/weights/{config['train'].get('preset', 'tiny')}.json"]

@@ -233,10 +233,9 @@ def evaluate(video: str | os.PathLike, out_dir: str | os.PathLike, opts: Metrics
     ``gt_files``: optional paths ``clean``, ``poses``, ``intrinsics``, ``depth`` (see
     :func:`load_ground_truth`); ``first_frame``: the recording frame index of the video's
     first frame (to find it in the ground truth); ``labels``: e.g. sequence and method names
-    for the JSON; ``input_video``: the snowy video the method was given (for the change outside
-    snow, :mod:`marinesnow.metrics.harm`; ``gt_files["snow"]``, the renderer's snow layer, says
-    where the snow is); ``skip``: frames of ``video`` before the sequence's first (the clean
-    twin is a whole recording). Returns the content of ``metrics.json``.
+    for the JSON; ``input_video``: the snowy video the method was given, ``gt_files["snow"]`` the
+    renderer's snow layer (:mod:`marinesnow.metrics.harm`); ``skip``: frames of ``video`` before
+    the sequence's first (the clean twin is a whole recording). Returns ``metrics.json``'s content.
     """
     import cv2
 
@@ -247,8 +246,7 @@ def evaluate(video: str | os.PathLike, out_dir: str | os.PathLike, opts: Metrics
     t_all = time.perf_counter()
 
     t0 = time.perf_counter()
-    gt_files = dict(gt_files or {})
-    snow = gt_files.pop("snow", None)
+    snow = (gt_files := dict(gt_files or {})).pop("snow", None)
     images, fps = _decode(video, fps, opts.max_frames, skip)
     n = len(images)
     h, w = images[0].shape[:2]

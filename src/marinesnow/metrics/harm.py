@@ -11,8 +11,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from .ood import change_outside_snow
-
 ALPHA_SNOW = 0.02  # the renderer's alpha above which a pixel is snow (as issue 14 splits)
 DETECT_LEVELS = 12
 GROW_PX = 2
@@ -44,6 +42,19 @@ def on_region(points: np.ndarray, region: np.ndarray) -> np.ndarray:
     x = np.clip(np.rint(points[:, 0]).astype(int), 0, w - 1)
     y = np.clip(np.rint(points[:, 1]).astype(int), 0, h - 1)
     return region[y, x]
+
+
+def change_outside_snow(out: np.ndarray, inp: np.ndarray, snow: np.ndarray) -> dict:
+    """How much ``out`` differs from ``inp`` (``(h, w, 3)`` uint8) where ``snow`` (bool) is False:
+    ``psnr_off_snow`` (dB, 100 when equal) and ``colour_shift`` (grey levels: the largest
+    per-channel shift of the mean colour)."""
+    off = ~snow
+    if not off.any():
+        return {"psnr_off_snow": float("nan"), "colour_shift": float("nan")}
+    d = out.astype(np.float64)[off] - inp.astype(np.float64)[off]
+    mse = float(np.mean(d ** 2))
+    return {"psnr_off_snow": 100.0 if mse == 0 else min(100.0, 10 * np.log10(255.0 ** 2 / mse)),
+            "colour_shift": float(np.abs(d.mean(axis=0)).max())}
 
 
 def change_metrics(outputs: list[np.ndarray], inputs: list[np.ndarray], regions: list[np.ndarray]) -> dict:

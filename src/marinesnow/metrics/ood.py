@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..dataset.compose import add_snow
+from .harm import change_outside_snow
 
 #: fixed re-palettisations of a render, ``(gain RGB, gamma, offset RGB)``: other waters than the demo's
 PALETTES = {
@@ -68,19 +69,6 @@ def ood_items(sources: dict[str, np.ndarray], masks: np.ndarray, *, per_source: 
             layer = snowy[c].astype(np.int16) - clean[c]
             items.append(OodItem(name, k, snowy, np.ascontiguousarray(clean[c]), np.abs(layer).max(-1) > threshold))
     return items
-
-
-def change_outside_snow(out: np.ndarray, inp: np.ndarray, snow: np.ndarray) -> dict:
-    """How much ``out`` differs from ``inp`` (``(h, w, 3)`` uint8) where ``snow`` (bool) is False:
-    ``psnr_off_snow`` (dB, 100 when equal) and ``colour_shift`` (grey levels: the largest
-    per-channel shift of the mean colour)."""
-    off = ~snow
-    if not off.any():
-        return {"psnr_off_snow": float("nan"), "colour_shift": float("nan")}
-    d = out.astype(np.float64)[off] - inp.astype(np.float64)[off]
-    mse = float(np.mean(d ** 2))
-    return {"psnr_off_snow": 100.0 if mse == 0 else min(100.0, 10 * np.log10(255.0 ** 2 / mse)),
-            "colour_shift": float(np.abs(d.mean(axis=0)).max())}
 
 
 def score_items(enhance, items: list[OodItem]) -> list[dict]:

@@ -20,7 +20,7 @@ from .layout import page
 
 #: Display order of the sections; stages not listed come after, in registration order.
 #: The answer first (does it help SLAM?), then the evidence, then how it was made.
-ORDER = ["summary", "metrics", "enhance", "train", "dataset", "clips"]
+ORDER = ["summary", "weights", "metrics", "enhance", "train", "dataset", "clips"]
 
 
 @dataclass

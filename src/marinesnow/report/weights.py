@@ -1,0 +1,41 @@
+"""Report section: which weights ran, and how they do on footage they never trained on.
+
+From the shipped weights' JSON (``resources/weights/<preset>.json``): its sha256, the command
+that rebuilt it, its validation figures and the out-of-domain check (held-out real SUBVO
+frames and re-palettised renders with composited snow; PSNR against clean and the change
+outside snow, per item).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from .layout import esc, fmt, section, table
+
+
+def render(files: list[str], ctx) -> str:
+    meta = next((Path(f) for f in files if f.endswith(".json") and Path(f).exists()), None)
+    if meta is None:
+        return section("Weights and out of domain", '<p class="note">No shipped weights.</p>', "weights")
+    info = json.loads(meta.read_text())
+    train = (ctx.config.get("train") or {})
+    init = train.get("init")
+    ran = (f"The demo's model was fine-tuned from <code>{esc(meta.with_suffix('.pt').name)}</code>"
+           if init == "shipped" else f"The demo's model started from {esc(init or 'scratch')}")
+    o = info.get("out_of_domain") or {}
+    body = [f'<p class="note">{ran} (sha256 <code>{esc(info.get("sha256", "")[:16])}</code>, '
+            f'{info.get("steps")} pre-training steps on {esc(str(info.get("device")))}; rebuilt by '
+            f'<code>{esc(info.get("command", ""))}</code>).</p>',
+            f'<p class="verdict{"" if (o.get("min_psnr_gain_db") or -1) >= 0 and (o.get("mean_colour_shift") or 9) <= 2 else " bad"}">'
+            f'Out of domain ({o.get("items")} windows never trained on): mean PSNR gain '
+            f'{fmt(o.get("mean_psnr_gain_db"), "{:+.2f}")} dB (worst {fmt(o.get("min_psnr_gain_db"), "{:+.2f}")}), '
+            f'mean colour shift off the snow {fmt(o.get("mean_colour_shift"), "{:.2f}")} grey levels '
+            f'(bars: never worse, mean ≥ +2 dB, shift ≤ 2).</p>']
+    rows = info.get("out_of_domain_items") or []
+    body.append(table(["source", "input PSNR", "output PSNR", "input SSIM", "output SSIM", "off-snow PSNR vs input",
+                       "colour shift"],
+                      [[esc(r["source"]), fmt(r["input_psnr"], "{:.2f}"), fmt(r["output_psnr"], "{:.2f}"),
+                        fmt(r["input_ssim"], "{:.4f}"), fmt(r["output_ssim"], "{:.4f}"),
+                        fmt(r["psnr_off_snow"], "{:.1f}"), fmt(r["colour_shift"], "{:.2f}")] for r in rows], left=1))
+    return section("Weights and out of domain", "".join(body), "weights")
