@@ -281,7 +281,7 @@ def train(train_ds, val_ds, out_dir: str | os.PathLike, cfg: TrainConfig, *, val
                 rates.append(rate)
                 row = {"step": run.step, "epoch": epoch, "loss": f"{lv.item():.8g}",
                        "lr": f"{run.opt.param_groups[0]['lr']:.6g}", "samples_per_s": f"{rate:.4g}"}
-                if val_ds is not None and cfg.val_every and (run.step % cfg.val_every == 0 or run.step == total):
+                if val_ds is not None and ((cfg.val_every and run.step % cfg.val_every == 0) or run.step == total):
                     last_val = _validate(run, cfg, val_ds, value_range, total, lv, row) or last_val
                     t0 = time.perf_counter()  # validation is not training time
                 if rank == 0:

@@ -41,20 +41,25 @@ def training_loss(pred: torch.Tensor, clean: torch.Tensor, centre: torch.Tensor,
     ``l1``: ``mean |pred − clean|``. ``harmless``: that, plus ``identity ·`` the mean of
     ``|pred − centre|`` over the pixels off the snow (the output must equal the input there),
     plus ``texture ·`` L1 between the image gradients of ``pred`` and ``clean``, plus ``alpha ·``
-    binary cross-entropy of the predicted alpha against the snow region (gated head only).
+    binary cross-entropy of the predicted alpha against the snow region (gated head only; snow
+    pixels weighted by ``alpha_pos_weight``: snow is a few per cent of a frame, and unweighted the
+    alpha learns "never snow" first).
     """
     l1 = F.l1_loss(pred, clean)
     if cfg["kind"] == "l1":
         return l1, {"l1": float(l1.detach())}
     snow = snow_region(centre, clean, cfg["snow_threshold"], cfg["dilate"])
     off = 1.0 - snow
-    identity = ((pred - centre).abs() * off).sum() / (off.sum() * pred.shape[1]).clamp_min(1.0)
+    # per sample, then the batch mean: so a batch split over DDP ranks gives the same loss
+    per = ((pred - centre).abs() * off).sum(dim=(1, 2, 3)) / (off.sum(dim=(1, 2, 3)) * pred.shape[1]).clamp_min(1.0)
+    identity = per.mean()
     (pgx, pgy), (cgx, cgy) = image_gradients(pred), image_gradients(clean)
     texture = 0.5 * (F.l1_loss(pgx, cgx) + F.l1_loss(pgy, cgy))
     loss = l1 + cfg["identity"] * identity + cfg["texture"] * texture
     parts = {"l1": float(l1.detach()), "identity": float(identity.detach()), "texture": float(texture.detach())}
     if alpha_logit is not None and cfg["alpha"] > 0:
-        bce = F.binary_cross_entropy_with_logits(alpha_logit.float(), snow)
+        pos = torch.tensor(float(cfg["alpha_pos_weight"]), device=snow.device)
+        bce = F.binary_cross_entropy_with_logits(alpha_logit.float(), snow, pos_weight=pos)
         loss = loss + cfg["alpha"] * bce
         parts["alpha"] = float(bce.detach())
     return loss, parts
