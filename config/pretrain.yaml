@@ -3,10 +3,13 @@
 # Needs the demo's frame and mask stores (`make` builds them: results/store/clean/, results/masks/)
 # and the SUBVO frames beside the repository (../shared/data/subvo, read in place, never copied).
 #
-# What ships was trained on 2 shared CPU cores for ~25 minutes (the steps below). The setting that
-# should meet issue 14's bars is longer: steps 20000, batch_size 8, crop 256, and more scenes
-# (the simulator's scene randomisation) — about an hour on one GPU; see the weights' JSON for
-# the figures this short run reached.
+# What ships was trained with exactly this file: 300 steps, batch 2, 96x96 crops, on 2 shared CPU
+# cores (31.8 min). That is far too short: the gated head stayed closed (alpha ~ sigmoid(-4)), so
+# the shipped weights return their input (no harm, no gain; resources/weights/tiny.json). The
+# setting that should meet issue 14's bars (not yet verified): steps 20000, batch_size 8, crop 256,
+# loss {kind: harmless, alpha: 1.0, alpha_pos_weight: 10} so the alpha learns where snow is
+# before it learns "never snow", and more scenes (the simulator's scene randomisation): about an
+# hour on one GPU.
 seed: 2024
 pretrain:
   seed: 7
