@@ -168,9 +168,11 @@ def _enhance_outputs():
 
 
 def metrics_video(method, sequence):
-    """Method 'none' is the evaluation clip itself; any other its enhanced video."""
+    """Method 'none' is the evaluation clip itself, 'clean' its clean twin; any other its enhanced video."""
     if method == "none":
         return f"results/clips/eval/{sequence}.mkv"
+    if method == "clean":
+        return _ground_truth_files(sequence)["clean"]
     return f"results/enhanced/{method}/{sequence}.mkv"
 
 
@@ -181,7 +183,12 @@ def _ground_truth_files(sequence):
     folder = rec.parent
     sim = config.get("simulate") or {}
     sim_dir = Path(sim.get("out_dir", "resources/demo"))
-    simulated = rec.name == "video.mkv" and folder.parent == sim_dir and folder.name in (sim.get("recordings") or {})
+    # the lossless render or its H.264 delivery (video.mp4), both beside the ground truth
+    simulated = (
+        rec.name in ("video.mkv", "video.mp4")
+        and folder.parent == sim_dir
+        and folder.name in (sim.get("recordings") or {})
+    )
     out = {}
     for key, name in GT_FILES.items():
         if simulated or (folder / name).exists():
@@ -195,14 +202,19 @@ def metrics_inputs(wildcards):
     return {
         "video": metrics_video(wildcards.method, wildcards.sequence),
         "sidecar": f"results/clips/eval/{wildcards.sequence}.json",
+        "snowy": f"results/clips/eval/{wildcards.sequence}.mkv",
         **_ground_truth_files(wildcards.sequence),
     }
 
 
 def metrics_outputs(name="metrics.json"):
-    return expand(
-        "results/metrics/{method}/{sequence}/{name}", method=METRICS_METHODS, sequence=METRICS_SEQUENCES, name=name
-    )
+    """One file of every method x sequence measured ('clean' only where the sequence has a clean twin)."""
+    return [
+        f"results/metrics/{m}/{s}/{name}"
+        for m in METRICS_METHODS
+        for s in METRICS_SEQUENCES
+        if m != "clean" or "clean" in _ground_truth_files(s)
+    ]
 
 
 # ---------------------------------------------------------------- phases (phases.smk)

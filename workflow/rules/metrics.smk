@@ -8,7 +8,15 @@ METRICS = config["metrics"]
 METRICS_METHODS = list((config.get("enhance") or {}).get("methods") or {"none": {}})
 METRICS_SEQUENCES = list(config["eval_sequences"])
 # Ground-truth files a recording folder may hold beside its video (the simulator writes them all).
-GT_FILES = {"clean": "clean.mkv", "poses": "poses.txt", "intrinsics": "intrinsics.json", "depth": "depth.npz"}
+GT_FILES = {
+    "clean": "clean.mkv",
+    "poses": "poses.txt",
+    "intrinsics": "intrinsics.json",
+    "depth": "depth.npz",
+    "snow": "snow.npz",
+}
+# 'clean': the clean twin measured like a method (the ceiling), on the sequences that have one.
+METRICS_METHODS = METRICS_METHODS + ["clean"]
 
 
 rule metrics:

@@ -8,11 +8,16 @@
 TRAIN = config["train"]
 # GPUs to ask a cluster executor for: only when the config names CUDA (auto uses one if present)
 TRAIN_GPU = TRAIN["gpus"] if TRAIN["device"].startswith("cuda") else 0
+# the weights a fine-tuning starts from: new shipped weights retrain
+TRAIN_INIT = {}
+if TRAIN["init"]:
+    TRAIN_INIT["init"] = f"resources/weights/{TRAIN['preset']}.pt" if TRAIN["init"] == "shipped" else TRAIN["init"]
 
 
 rule train:
     input:
         **DATASET_FILES,
+        **TRAIN_INIT,
     output:
         model="results/train/model.pt",
         log_csv="results/train/log.csv",
@@ -38,3 +43,4 @@ rule train:
 
 if HAS_DATASET:
     REPORT_SECTIONS["train"] = ["results/train/log.csv", "results/train/summary.json"]
+    REPORT_SECTIONS["weights"] = [f"resources/weights/{config['train'].get('preset', 'tiny')}.json"]

@@ -20,6 +20,8 @@ with logs.rule(snakemake) as log:
                 w = csv.writer(out)
                 w.writerow(["frame", "method", column])
                 for method in snakemake.params.methods:
+                    if not Path(f"results/metrics/{method}/{sequence}/frames.csv").exists():
+                        continue  # 'clean' where the sequence has no clean twin
                     with open(f"results/metrics/{method}/{sequence}/frames.csv", newline="") as f:
                         w.writerows([r["frame"], method, r[column]] for r in csv.DictReader(f) if r[column])
             tables += 1
