@@ -67,7 +67,8 @@ def test_a_bad_method_setting_is_one_line_naming_it(rec, tmp_path, capsys, metho
 
 
 def test_model_without_checkpoint_and_a_random_checkpoint(rec, tmp_path, capsys):
-    fails(capsys, ["enhance", rec, "--method", "model", "--out", tmp_path / "e.mkv", "-q"], "checkpoint")
+    # without --checkpoint the shipped weights run (issue 14; a missing or corrupt weights file is
+    # one line too: tests/models/test_weights.py); a file that is no model is one line
     junk = tmp_path / "r.pt"
     junk.write_bytes(np.random.default_rng(0).bytes(5000))
     fails(capsys, ["enhance", rec, "--method", "model", "--checkpoint", junk, "--out", tmp_path / "e.mkv", "-q"],

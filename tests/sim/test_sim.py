@@ -74,7 +74,16 @@ def test_rerun_is_byte_identical(tiny_recording, tmp_path):
     again = tmp_path / "tiny"
     simulate_recording(TINY, again, "tiny")
     for name in sorted(p.name for p in out.iterdir()):
+        if name == "video.mp4":
+            continue  # lossy delivery: below
         assert (out / name).read_bytes() == (again / name).read_bytes(), name
+    # x264 through PyAV is not byte-reproducible between encodes, even on one thread (the
+    # packets of two encodes of the same frames differ): the delivered H.264 copies must decode
+    # to the same frames within the codec's own error, and everything lossless stays exact.
+    a, b = video.read_video(out / "video.mp4").astype(float), video.read_video(again / "video.mp4").astype(float)
+    assert a.shape == b.shape
+    lossless = video.read_video(out / "video.mkv").astype(float)[:, : a.shape[1], : a.shape[2]]
+    assert np.abs(a - b).mean() <= np.abs(a - lossless).mean()
 
 
 def test_another_particle_seed_changes_only_the_snow(tiny_recording, tmp_path):
