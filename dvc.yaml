@@ -115,6 +115,7 @@ stages:
       - results/masks
       - workflow/rules/train.smk
       - workflow/scripts/train.py
+      - resources/weights        # train.init: shipped fine-tunes from them
       - src/marinesnow/train
       - src/marinesnow/models
       - src/marinesnow/dataset
@@ -218,6 +219,7 @@ stages:
       - results/benchmarks/metrics_summary.tsv
       - workflow/rules/report.smk
       - workflow/scripts/report.py
+      - resources/weights        # the weights section
       - src/marinesnow/report
       - src/marinesnow/clips
       - src/marinesnow/dataset/__init__.py

@@ -4,6 +4,7 @@ report section, materialized PNG pairs, on small generated recordings."""
 from __future__ import annotations
 
 import json
+import sys
 from fractions import Fraction
 from pathlib import Path
 
@@ -11,11 +12,13 @@ import cv2
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
-from test_masks import make_scene
 from workflow_util import copy_workflow, snakemake
 
 from marinesnow.clips import video
 from marinesnow.dataset.pairs import PairDataset
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "masks"))  # the masks tests' synthetic scene
+from test_masks import make_scene  # noqa: E402
 
 pytestmark = pytest.mark.slow
 

@@ -11,7 +11,7 @@ import yaml
 
 REPO = Path(__file__).resolve().parents[2]
 SNAKEMAKE = Path(sys.executable).with_name("snakemake")
-WORKFLOW_FILES = ["Snakefile", "workflow", "profiles"]
+WORKFLOW_FILES = ["Snakefile", "workflow", "profiles", "resources/weights"]  # the shipped weights are tracked
 
 SIM = {"width": 160, "height": 96, "max_range_m": 6.0, "depth_every": 0}
 # The whole pipeline at toy scale (three rendered recordings of a few seconds, 2 training steps):

@@ -43,4 +43,7 @@ rule train:
 
 if HAS_DATASET:
     REPORT_SECTIONS["train"] = ["results/train/log.csv", "results/train/summary.json"]
-    REPORT_SECTIONS["weights"] = [f"resources/weights/{config['train'].get('preset', 'tiny')}.json"]
+    # which shipped weights the model started from (and their out-of-domain figures)
+    _weights_json = f"resources/weights/{TRAIN['preset']}.json"
+    if TRAIN["init"] == "shipped" or os.path.exists(_weights_json):
+        REPORT_SECTIONS["weights"] = [_weights_json]
