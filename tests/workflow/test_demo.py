@@ -62,7 +62,10 @@ def test_demo_model_tiled_equals_untiled(demo, one_torch_thread):
     from marinesnow.enhance import tiling
     from marinesnow.models.checkpoint import load_model
 
-    spec = yaml.safe_load((demo / "config" / "config.yaml").read_text())["enhance"]["methods"]["bvimamba"]
+    from marinesnow.enhance.registry import method_settings
+
+    assert yaml.safe_load((demo / "config" / "config.yaml").read_text())["enhance"]["methods"]["bvimamba"]["tile"] >= 640
+    spec = method_settings("bvimamba", {"kind": "model"})  # the schema's tile and overlap
     model = load_model(demo / "results" / "train" / "model.pt").eval()
     frames = video.read_video(demo / "results" / "clips" / "eval" / "eval_heavy.mkv")[:model.num_frames]
     x = torch.from_numpy(frames).permute(0, 3, 1, 2).float() / 127.5 - 1

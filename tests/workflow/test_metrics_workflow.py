@@ -31,7 +31,8 @@ def test_metrics_rules_build_one_table_with_ground_truth(workdir):
     snakemake(workdir, "-j2", "results/metrics/summary.json")
     table = json.loads((workdir / "results/metrics/summary.json").read_text())
     rows = {r["method"]: r for r in table["rows"]}
-    assert set(rows) == {"none", "median_spatial"} and table["n_rows"] == 2
+    # the two methods and the clean twin, measured like a method (the ceiling)
+    assert set(rows) == {"none", "median_spatial", "clean"} and table["n_rows"] == 3
     none = rows["none"]
     assert none["frames"] == 20 and none["sfm_images"] == 10
     assert none["sfm_registered_fraction"] >= 0.9 and none["dense_points"] > 5000
@@ -66,7 +67,7 @@ def test_a_metrics_setting_reruns_only_the_metrics(workdir):
     cfg["metrics"]["dense"]["voxel"] = 0.008
     try:
         write_config(workdir, cfg)
-        assert planned_jobs(workdir, "results/metrics/summary.json") == {"metrics": 2, "metrics_summary": 1}
+        assert planned_jobs(workdir, "results/metrics/summary.json") == {"metrics": 3, "metrics_summary": 1}
     finally:
         cfg_path.write_text(original)
 

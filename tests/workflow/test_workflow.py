@@ -101,5 +101,6 @@ def test_range_beyond_recording_fails_the_rule_and_leaves_nothing(tmp_path, work
     write_config(bad, cfg)
     r = snakemake(bad, "-j1", "results/clips/eval/e.mkv", check=False)
     assert r.returncode != 0
-    assert "is beyond the recording's duration" in r.stdout + r.stderr
+    # caught when the workflow starts (the recording is probed), before any job runs
+    assert "key 'eval_sequences.e.end': 45 s is past the end of recording 'rec'" in r.stdout + r.stderr
     assert not list((bad / "results" / "clips").rglob("e.*")) if (bad / "results" / "clips").exists() else True
