@@ -60,9 +60,8 @@ def test_demo_model_tiled_equals_untiled(demo, one_torch_thread):
 
     from marinesnow.clips import video
     from marinesnow.enhance import tiling
-    from marinesnow.models.checkpoint import load_model
-
     from marinesnow.enhance.registry import method_settings
+    from marinesnow.models.checkpoint import load_model
 
     assert yaml.safe_load((demo / "config" / "config.yaml").read_text())["enhance"]["methods"]["bvimamba"]["tile"] >= 640
     spec = method_settings("bvimamba", {"kind": "model"})  # the schema's tile and overlap
