@@ -27,6 +27,7 @@ def workdir(tmp_path_factory) -> Path:
     return copy_workflow(root / "repo", config)
 
 
+@pytest.mark.slow  # a whole-workflow run: make test-all
 def test_metrics_rules_build_one_table_with_ground_truth(workdir):
     snakemake(workdir, "-j2", "results/metrics/summary.json")
     table = json.loads((workdir / "results/metrics/summary.json").read_text())
@@ -57,6 +58,7 @@ def test_metrics_rules_build_one_table_with_ground_truth(workdir):
     assert "Against ground truth" in html and "SIFT" in html
 
 
+@pytest.mark.slow  # a whole-workflow run: make test-all
 def test_a_metrics_setting_reruns_only_the_metrics(workdir):
     import yaml
 
@@ -87,6 +89,7 @@ def test_a_bad_metrics_key_is_one_line(workdir):
         cfg_path.write_text(original)
 
 
+@pytest.mark.slow  # a whole-workflow run: make test-all
 def test_the_report_answers_at_a_glance_and_opens_cleanly_in_chromium(workdir, chromium):
     from marinesnow.report.browser import check_page
 

@@ -115,6 +115,7 @@ def built(tmp_path_factory) -> Path:
     return work
 
 
+@pytest.mark.slow  # a whole-workflow run: make test-all
 def test_adding_footage_plans_only_the_new_clips_and_what_depends_on_them(built):
     from conftest import make_h264
 

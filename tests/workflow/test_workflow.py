@@ -35,6 +35,7 @@ def workdir(tmp_path_factory) -> Path:
     return copy_workflow(root / "repo", config)
 
 
+@pytest.mark.slow  # a whole-workflow run: make test-all
 def test_report_from_real_outputs_and_idempotent(workdir):
     snakemake(workdir, "-j2", "results/report.html")
     report = (workdir / "results" / "report.html").read_text()
@@ -56,6 +57,7 @@ def test_report_from_real_outputs_and_idempotent(workdir):
     assert "Nothing to be done" in r.stdout + r.stderr
 
 
+@pytest.mark.slow  # a whole-workflow run: make test-all
 def test_changing_a_clip_reruns_only_it_and_the_report(workdir):
     import yaml
 
