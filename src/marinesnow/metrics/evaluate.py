@@ -36,6 +36,7 @@ from ..metrics import features as feat_mod
 from ..metrics import groundtruth as gt_mod
 from ..metrics import harm as harm_mod
 from ..metrics import sfm as sfm_mod
+from ..metrics import stability as stability_mod
 from ..outputs import atomic_output, write_json
 from .gtfiles import GroundTruth, load_ground_truth, read_depths, read_intrinsics
 from .trajectory import write_tum
@@ -138,7 +139,8 @@ SUMMARY_KEYS = [
     "sfm_reprojection_error_px", "dense_points", "psnr", "ssim", "ate_rmse", "ate_unit", "rpe_trans_rmse",
     "rpe_rot_rmse_deg", "dense_accuracy_median", "dense_completeness", "dense_fscore", "dense_within_depth_tol",
     "keypoints_snow_per_frame", "keypoints_scene_per_frame", "matches_inlier_snow_per_pair",
-    "matches_inlier_scene_per_pair", "psnr_off_snow_vs_input", "colour_shift_off_snow", "time_total_s",
+    "matches_inlier_scene_per_pair", "psnr_off_snow_vs_input", "colour_shift_off_snow", "warp_error", "warp_pairs",
+    "time_total_s",
 ]
 
 
@@ -209,7 +211,7 @@ def evaluate(video: str | os.PathLike, out_dir: str | os.PathLike, opts: Metrics
 
     # 4. ground truth
     t0 = time.perf_counter()
-    gtm, per_frame = _ground_truth_metrics(images, frames, rec, np.asarray(pcd.points), gt, opts.groundtruth)
+    gtm, per_frame = _ground_truth_metrics(images, frames, rec, np.asarray(pcd.points), gt, opts.groundtruth, regions)
     timings["groundtruth"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - t_all
 
@@ -267,8 +269,9 @@ def _clean_json(d: dict) -> dict:
     return out
 
 
-def _ground_truth_metrics(images, frames, rec, points, gt: GroundTruth, opts: GroundTruthOptions):
-    m: dict = {}
+def _ground_truth_metrics(images, frames, rec, points, gt: GroundTruth, opts: GroundTruthOptions, regions=None):
+    # the warping error on the static scene needs only the true geometry, not the reconstruction
+    m: dict = stability_mod.temporal_stability(images, frames, gt, regions)
     per_frame: dict[int, tuple[float, float]] = {}
     if gt.clean is not None:
         for f, img in zip(frames, images):

@@ -34,12 +34,16 @@ COLUMNS = [
     ("keypoints_snow_per_frame", "snow keypoints / frame", "{:.0f}", -1),
     ("psnr_off_snow_vs_input", "off-snow PSNR vs input (dB)", "{:.1f}", 0),
     ("colour_shift_off_snow", "colour shift off snow", "{:.2f}", -1),
+    ("warp_error", "warp error (grey levels)", "{:.2f}", -1),
 ]
 #: A method changes the scene when, off the snow, its output is further from its input than the
 #: clean twin is (where there is one; else than this PSNR in dB), or shifts the mean colour by
 #: more than this (grey levels).
 HARM_PSNR_DB = 40.0
 HARM_COLOUR_LEVELS = 2.0
+#: A method is less stable than its input when its warping error on the static scene
+#: (:mod:`marinesnow.metrics.stability`) exceeds no enhancement's by more than this factor.
+STABILITY_TOLERANCE = 1.02
 CEILING = "clean"
 #: The ratios to no enhancement that the verdict and the chart use.
 RATIOS = [("dense_points", "dense points", "mapping"),
@@ -109,6 +113,10 @@ def harm_flags(table_: dict[str, dict], methods: list[str]) -> list[tuple[str, b
             out.append((f"{m} changes the scene off the snow: {fmt(ps, '{:.1f}')} dB from its input (the bar: "
                         f"{bar:.1f} dB), mean colour shifted by {fmt(cs, '{:.2f}')} grey levels (the bar: "
                         f"{HARM_COLOUR_LEVELS:.0f}).", False))
+        we, base = table_[m].get("warp_error"), (table_.get("none") or {}).get("warp_error")
+        if we is not None and base is not None and we > base * STABILITY_TOLERANCE:
+            out.append((f"{m} is less stable than its input: frame-to-frame warping error {we:.2f} grey levels "
+                        f"on the static scene against {base:.2f} without enhancement.", False))
     return out
 
 
