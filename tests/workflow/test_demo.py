@@ -34,6 +34,30 @@ def test_demo_report_has_every_stage(demo):
     assert summary  # one row per method x sequence
 
 
+def _rows(demo) -> dict:
+    summary = json.loads((demo / "results" / "metrics" / "summary.json").read_text())
+    return {(r["sequence"], r["method"]): r for r in summary["rows"]}
+
+
+def test_demo_snow_hurts_slam_and_the_model_does_no_harm(demo):
+    """Issue 13: on eval_heavy the snow costs the clean twin >= 25 % of its dense points and >= 15 %
+    of its inliers. Issue 14's harm bars: our model keeps the scene (colour shift <= 2 grey levels),
+    is not less stable than its input, loses no inliers on eval_heavy and no SLAM figure by more
+    than 3 % on eval_light."""
+    rows = _rows(demo)
+    none, clean = rows[("eval_heavy", "none")], rows[("eval_heavy", "clean")]
+    assert clean["dense_points"] >= 1.25 * none["dense_points"]
+    assert clean["matches_inlier_per_pair"] >= 1.15 * none["matches_inlier_per_pair"]
+    for seq in ("eval_heavy", "eval_light"):
+        base, ours = rows[(seq, "none")], rows[(seq, "bvimamba")]
+        assert ours["colour_shift_off_snow"] <= 2.0, seq
+        assert ours["warp_error"] <= 1.02 * base["warp_error"], seq
+    assert rows[("eval_heavy", "bvimamba")]["matches_inlier_per_pair"] >= rows[("eval_heavy", "none")][
+        "matches_inlier_per_pair"]
+    for key in ("dense_points", "matches_inlier_per_pair", "sfm_registered"):
+        assert rows[("eval_light", "bvimamba")][key] >= 0.97 * rows[("eval_light", "none")][key], key
+
+
 def test_demo_report_answers_at_a_glance_in_chromium(demo, chromium):
     from marinesnow.report.browser import check_page
 
