@@ -13,6 +13,8 @@ palettes. ``--ship`` writes ``resources/weights/<preset>.pt`` and its JSON.
 from __future__ import annotations
 
 import argparse
+import copy
+import csv
 import hashlib
 import json
 import shutil
@@ -104,14 +106,20 @@ class ItemDataset(torch.utils.data.Dataset):
                 torch.from_numpy(it.clean).permute(2, 0, 1).float() / 255)
 
 
-def run(config: str | Path, out: str | Path, ship: bool = False, root: str | Path = ".") -> dict:
-    root, out = Path(root), Path(out)
-    doc = yaml.safe_load(Path(config).read_text())
-    cfg = TrainConfig.from_config(doc, where=str(config))
+def _datasets(doc: dict, root: Path, cfg: TrainConfig):
+    """The training Dataset, the validation items and the manifest hash of a recipe."""
     frames = model_config(cfg.preset, cfg.model).frames
     (pairs, seqs, clean, masks), val, manifest_hash = pretrain_data(doc, root, frames)
     train_ds = PairDataset(pairs, seqs, clean, masks, split="train", frames=frames, crop=cfg.patch,
                            hflip=cfg.hflip, vflip=cfg.vflip, seed=cfg.seed, colour=cfg.colour)
+    return train_ds, val, manifest_hash
+
+
+def run(config: str | Path, out: str | Path, ship: bool = False, root: str | Path = ".") -> dict:
+    root, out = Path(root), Path(out)
+    doc = yaml.safe_load(Path(config).read_text())
+    cfg = TrainConfig.from_config(doc, where=str(config))
+    train_ds, val, manifest_hash = _datasets(doc, root, cfg)
     summary = train(train_ds, ItemDataset(val), out, cfg, value_range=(0.0, 1.0), resume="auto",
                     data_id=manifest_hash)
     model = load_model(out / "model.pt")
@@ -124,6 +132,7 @@ def run(config: str | Path, out: str | Path, ship: bool = False, root: str | Pat
             "train_seconds": summary["train_seconds"], "device": summary["device"],
             "validation": {k: summary.get(k) for k in ("val_psnr", "val_ssim", "input_psnr", "input_ssim")},
             "out_of_domain": ood, "out_of_domain_items": rows, "command": command}
+    info["validation_log"] = validation_log(out / "log.csv")
     write_json(out / "pretrain.json", info)
     if ship:
         WEIGHTS_DIR.mkdir(parents=True, exist_ok=True)
@@ -133,14 +142,61 @@ def run(config: str | Path, out: str | Path, ship: bool = False, root: str | Pat
     return info
 
 
+def validation_log(path: str | Path) -> list[dict]:
+    """The validation rows of a training ``log.csv``: ``[{step, val_psnr, input_psnr}]``."""
+    with open(path, newline="") as fh:
+        return [{"step": int(r["step"]), "val_psnr": float(r["val_psnr"]), "input_psnr": float(r["input_psnr"])}
+                for r in csv.DictReader(fh) if r.get("val_psnr")]
+
+
+def check(out: str | Path, steps: int | None = None, root: str | Path = ".", meta: str | Path | None = None,
+          tolerance_db: float = 0.3) -> dict:
+    """Rebuild the shipped weights from the recipe in their JSON (``meta``, default the tiny
+    preset's), to ``steps`` (a validation step of the shipped log; default: all of it), into
+    ``out``; compare the validation PSNR at that step with the shipped one. ``ok``: within
+    ``tolerance_db``."""
+    meta_path = Path(meta) if meta is not None else WEIGHTS_DIR / "tiny.json"
+    try:
+        shipped = json.loads(meta_path.read_text())
+        logged = {r["step"]: r["val_psnr"] for r in shipped["validation_log"]}
+    except (OSError, ValueError, KeyError, TypeError) as err:
+        raise UserError(meta_path, f"has no validation log to check against ({err})") from None
+    steps = steps or max(logged)
+    if steps not in logged:
+        raise UserError(meta_path, f"has no validation at step {steps} (validated at {sorted(logged)})")
+    doc = copy.deepcopy(shipped["recipe"])
+    doc["train"]["steps"] = steps
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    recipe = out / "recipe.yaml"
+    recipe.write_text(yaml.safe_dump(doc, sort_keys=False))
+    cfg = TrainConfig.from_config(doc, where=str(recipe))
+    train_ds, val, manifest_hash = _datasets(doc, Path(root), cfg)
+    if manifest_hash != shipped["manifest_sha256"]:
+        raise UserError(recipe, f"plans other training pairs than the shipped weights' ({manifest_hash[:12]} vs "
+                                f"{shipped['manifest_sha256'][:12]}): its sources are not the ones they were trained on")
+    train(train_ds, ItemDataset(val), out, cfg, value_range=(0.0, 1.0), resume="auto", data_id=manifest_hash)
+    got = {r["step"]: r["val_psnr"] for r in validation_log(out / "log.csv")}[steps]
+    return {"steps": steps, "shipped_val_psnr": logged[steps], "rebuilt_val_psnr": got,
+            "difference_db": got - logged[steps], "tolerance_db": tolerance_db,
+            "ok": abs(got - logged[steps]) <= tolerance_db}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m marinesnow.train.pretrain", description=__doc__.splitlines()[0])
     ap.add_argument("--config", default="config/pretrain.yaml")
     ap.add_argument("--out", default="results/pretrain")
     ap.add_argument("--ship", action="store_true", help="write resources/weights/<preset>.pt and .json")
     ap.add_argument("--root", default=".", help="the folder the recipe's paths are relative to")
+    ap.add_argument("--check", nargs="?", type=int, const=0, metavar="STEPS",
+                    help="rebuild the shipped weights from their JSON's recipe (to STEPS, a validated step; "
+                         "default all) into --out and compare the validation PSNR (within 0.3 dB)")
     args = ap.parse_args(argv)
     try:
+        if args.check is not None:
+            res = check(args.out, args.check or None, args.root)
+            print(json.dumps(res, indent=1))
+            return 0 if res["ok"] else 1
         info = run(args.config, args.out, args.ship, args.root)
     except UserError as err:
         print(f"error: {err}", file=sys.stderr)

@@ -1,0 +1,82 @@
+"""The pre-training recipe on tiny sources: it trains, logs its validations into its JSON, and
+``check`` rebuilds the weights from that JSON's recipe and compares the validation PSNR."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import yaml
+
+from marinesnow.errors import UserError
+from marinesnow.train import pretrain
+
+
+def _sources(root):
+    rng = np.random.default_rng(0)
+    yy, xx = np.mgrid[0:48, 0:64]
+    frames = np.stack([(96 + 60 * np.sin(xx / 5.0 + t / 3) * np.cos(yy / 7.0))[..., None] * [1.0, 0.9, 0.7]
+                       for t in range(12)]).clip(0, 255).astype(np.uint8)
+    np.save(root / "scene.npy", frames)
+    masks = np.zeros((1, 10, 32, 32, 3), np.int16)
+    for t in range(10):
+        for y, x in rng.integers(2, 30, (6, 2)):
+            masks[0, t, y - 1:y + 2, x - 1:x + 2] = 90
+    np.save(root / "masks.npy", masks)
+
+
+RECIPE = {
+    "seed": 1,
+    "pretrain": {"seed": 3, "sequences": 4, "length": 8,
+                 "train_sources": [{"name": "scene", "store": "scene.npy", "frames": [0, 8]}],
+                 "masks": ["masks.npy"], "val_per_source": 1,
+                 "val_sources": [{"name": "held", "store": "scene.npy", "frames": [8, 12], "palette": "blue_water"}]},
+    "train": {"preset": "tiny", "steps": 4, "epochs": None, "batch_size": 1, "lr": 0.001, "val_every": 2,
+              "checkpoint_every": 2, "keep_checkpoints": 1, "threads": 1,
+              "loss": {"kind": "harmless", "alpha": 1.0, "alpha_pos_weight": 10}},
+    "dataset": {"augment": {"crop": 32, "hflip": True, "vflip": False, "colour": {"enabled": True}}},
+}
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    root = tmp_path_factory.mktemp("pre")
+    _sources(root)
+    (root / "recipe.yaml").write_text(yaml.safe_dump(RECIPE))
+    info = pretrain.run(root / "recipe.yaml", root / "out", root=root)
+    meta = root / "tiny.json"
+    meta.write_text(json.dumps(info))
+    return root, info, meta
+
+
+def test_the_recipe_logs_every_validation(trained):
+    _, info, _ = trained
+    assert [r["step"] for r in info["validation_log"]] == [2, 4]
+    assert all(np.isfinite(r["val_psnr"]) for r in info["validation_log"])
+    assert info["out_of_domain"]["items"] == 1
+
+
+def test_check_rebuilds_the_weights_to_a_validated_step(trained, tmp_path):
+    root, info, meta = trained
+    res = pretrain.check(tmp_path / "re", 2, root=root, meta=meta)
+    assert res["ok"] and res["difference_db"] == 0.0  # training is deterministic
+    # a shipped figure the recipe does not reproduce fails the check
+    wrong = json.loads(meta.read_text())
+    wrong["validation_log"][0]["val_psnr"] += 0.5
+    meta2 = tmp_path / "wrong.json"
+    meta2.write_text(json.dumps(wrong))
+    assert not pretrain.check(tmp_path / "re2", 2, root=root, meta=meta2)["ok"]
+
+
+def test_check_refuses_what_it_cannot_compare(trained, tmp_path):
+    root, info, meta = trained
+    with pytest.raises(UserError, match="no validation at step 3"):
+        pretrain.check(tmp_path / "a", 3, root=root, meta=meta)
+    other = json.loads(meta.read_text())
+    other["manifest_sha256"] = "0" * 64
+    (tmp_path / "other.json").write_text(json.dumps(other))
+    with pytest.raises(UserError, match="not the ones they were trained on"):
+        pretrain.check(tmp_path / "b", 2, root=root, meta=tmp_path / "other.json")
+    with pytest.raises(UserError, match="no validation log"):
+        pretrain.check(tmp_path / "c", None, root=root, meta=tmp_path / "missing.json")
