@@ -83,6 +83,19 @@ def test_outputs_and_ground_truth_metrics(evaluated):
 
     traj = read_tum(folder / "trajectory.txt", fps=10, unit="sfm")
     assert list(traj.frames) == list(range(0, 18, 2))
+    assert m["warp_pairs"] == 6 and m["warp_error"] > 0  # depth every 3rd frame: 0→1, 3→4, …, 15→16
+
+
+def test_the_clean_twin_is_measured_on_the_sequence_frames_only(recording, tmp_path):
+    """The clean twin is a whole recording; as the ceiling of a sequence it is measured on that
+    sequence's frames (recording frames 4–13 here), so its totals compare with the method's."""
+    opts = ev.MetricsOptions.from_config({"sfm": {"stride": 2}})
+    gt = {k: recording[k] for k in ("clean", "poses", "intrinsics", "depth")}
+    res = ev.evaluate(recording["clean"], tmp_path / "c", opts, gt_files=gt, first_frame=4, skip=4, count=10,
+                      input_video=recording["video"])
+    m = res["metrics"]
+    assert m["frames"] == 10 and res["sfm_registered_frames"][-1] <= 13
+    assert m["psnr"] is None  # frame for frame the truth: the frames line up
 
 
 def test_summary_table_with_ratios(evaluated, tmp_path):

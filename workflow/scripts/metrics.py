@@ -13,6 +13,7 @@ with logs.rule(snakemake) as log:
     first = int(clip["first_frame_index"])
     res = evaluate(inp.video, out.metrics.rsplit("/", 1)[0], opts, gt_files=gt, first_frame=first,
                    input_video=inp.snowy, skip=first if wc.method == "clean" else 0,
+                   count=int(clip["frame_count"]) if wc.method == "clean" else 0,
                    labels={"sequence": wc.sequence, "method": wc.method})
     m = res["metrics"]
     log.info("%s / %s: %.0f keypoints/frame, %.0f inlier matches/pair, %d/%d SfM images, %d dense points",

@@ -153,15 +153,16 @@ def _sfm_indices(n: int, stride: int, cap: int) -> list[int]:
 
 def evaluate(video: str | os.PathLike, out_dir: str | os.PathLike, opts: MetricsOptions,
              gt_files: dict | None = None, fps=None, first_frame: int = 0, labels: dict | None = None,
-             input_video=None, skip: int = 0) -> dict:
+             input_video=None, skip: int = 0, count: int = 0) -> dict:
     """Measure ``video`` and write the outputs listed in the module docstring into ``out_dir``.
 
     ``gt_files``: optional paths ``clean``, ``poses``, ``intrinsics``, ``depth`` (see
     :func:`load_ground_truth`); ``first_frame``: the recording frame index of the video's
     first frame (to find it in the ground truth); ``labels``: e.g. sequence and method names
     for the JSON; ``input_video``: the snowy video the method was given, ``gt_files["snow"]`` the
-    renderer's snow layer (:mod:`marinesnow.metrics.harm`); ``skip``: frames of ``video`` before
-    the sequence's first (the clean twin is a whole recording). Returns ``metrics.json``'s content.
+    renderer's snow layer (:mod:`marinesnow.metrics.harm`); ``skip``, ``count``: frames of ``video``
+    before the sequence's first, and the sequence's length (0: to the end; the clean twin is a
+    whole recording, measured on the sequence's frames only). Returns ``metrics.json``'s content.
     """
     import cv2
 
@@ -173,7 +174,7 @@ def evaluate(video: str | os.PathLike, out_dir: str | os.PathLike, opts: Metrics
 
     t0 = time.perf_counter()
     snow = (gt_files := dict(gt_files or {})).pop("snow", None)
-    images, fps = _decode(video, fps, opts.max_frames, skip)
+    images, fps = _decode(video, fps, opts.max_frames, skip, count)
     n = len(images)
     h, w = images[0].shape[:2]
     frames = [first_frame + i for i in range(n)]
@@ -233,11 +234,11 @@ def evaluate(video: str | os.PathLike, out_dir: str | os.PathLike, opts: Metrics
     return result
 
 
-def _decode(video, fps, max_frames: int, skip: int = 0) -> tuple[list[np.ndarray], Fraction]:
-    """The frames of ``video`` after the first ``skip`` (at most ``max_frames``; 0: all) and its
-    fps; at least 2 frames."""
+def _decode(video, fps, max_frames: int, skip: int = 0, count: int = 0) -> tuple[list[np.ndarray], Fraction]:
+    """The frames of ``video`` after the first ``skip`` (``count`` of them, 0: to the end; at most
+    ``max_frames``, 0: all) and its fps; at least 2 frames."""
     fps = Fraction(probe(video, fps).fps)
-    images = [f.image for f in read_frames(video, fps=fps)][skip:]
+    images = [f.image for f in read_frames(video, fps=fps)][skip:skip + count if count else None]
     if max_frames:
         images = images[:max_frames]
     if len(images) < 2:
