@@ -52,7 +52,7 @@ simulate:
       start_x_m: 34
       path_seed: 3
       depth_every: 10
-      snow: {density_per_m3: 1500, seed: 13}   # heavy enough to hurt SLAM (clean beats none by 33 % dense points, 25 % inliers)
+      snow: {density_per_m3: 3000, seed: 13}   # heavy enough to hurt SLAM: the clean twin has +29 % dense points, +33 % inliers (same 80 frames)
     eval_light:              # ... and the same stretch (same clean twin) with light snow
       path: survey
       duration_s: 10
