@@ -5,6 +5,12 @@ that stand above the local background (the frame's grey opening by a disc severa
 wide: a white top-hat), so the same numbers come out of rendered frames and of a user's real footage. They
 are what the realism sheet plots side by side: particles per frame, their size histogram and
 their contrast against the local background.
+
+A top-hat cannot tell a mote from a bright shell on the seabed: on a textured bed most of its
+blobs are the bed. :func:`moving_snow_statistics` keeps only what moves against the scene: each
+frame minus the median of its neighbours (globally aligned to it first, so a moving camera's
+scene cancels too), dilated by a pixel so that what the alignment leaves of the static texture
+does not count. It too needs nothing but the footage.
 """
 
 from __future__ import annotations
@@ -44,6 +50,86 @@ def snow_statistics(frame: np.ndarray, threshold: float = 12.0, window: int = 15
     return {"particles": int(keep.sum()), "areas": areas[keep].astype(np.int64),
             "contrast": peak[1:][keep].astype(np.float64), "luma": float(gray.mean()),
             "rms_contrast": float(resid.std())}
+
+
+def _blobs(resid: np.ndarray, threshold: float, min_area: int, max_area: int, valid=None):
+    """Connected regions (8-neighbour) of ``resid >= threshold``: areas and peak values."""
+    mask = (resid >= threshold).astype(np.uint8)
+    if valid is not None:
+        mask &= valid
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    areas = stats[1:, cv2.CC_STAT_AREA]
+    peak = np.zeros(n, np.float64)
+    np.maximum.at(peak, labels.ravel(), resid.ravel().astype(np.float64))
+    keep = (areas >= min_area) & (areas <= max_area)
+    return areas[keep].astype(np.int64), peak[1:][keep]
+
+
+def _gray(frame: np.ndarray) -> np.ndarray:
+    return cv2.cvtColor(np.ascontiguousarray(frame), cv2.COLOR_RGB2GRAY) if frame.ndim == 3 else frame
+
+
+def align(ref: np.ndarray, img: np.ndarray, features: int = 300) -> tuple[np.ndarray, np.ndarray]:
+    """``img`` (H, W) uint8 warped onto ``ref`` by one homography (the scene's dominant
+    motion: corners tracked by pyramidal Lucas-Kanade, RANSAC; the identity when too few
+    corners are found or track, e.g. a static camera), and the (H, W) uint8 mask (1) of the
+    pixels the warp fills."""
+    H, W = ref.shape
+    Hm = np.eye(3)
+    pts = cv2.goodFeaturesToTrack(ref, features, 0.01, 6, blockSize=5)
+    if pts is not None and len(pts) >= 12:
+        nxt, st, _ = cv2.calcOpticalFlowPyrLK(ref, img, pts, None, winSize=(21, 21), maxLevel=3)
+        ok = st.ravel() == 1
+        if ok.sum() >= 12:
+            M, inl = cv2.findHomography(nxt[ok], pts[ok], cv2.RANSAC, 1.5)
+            if M is not None and inl is not None and inl.sum() >= 10:
+                Hm = M
+    if np.allclose(Hm, np.eye(3), atol=1e-4):
+        return img, np.ones((H, W), np.uint8)
+    warped = cv2.warpPerspective(img, Hm, (W, H), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    valid = cv2.warpPerspective(np.ones((H, W), np.uint8), Hm, (W, H), flags=cv2.INTER_NEAREST)
+    return warped, cv2.erode(valid, np.ones((5, 5), np.uint8))
+
+
+def moving_residual(frames: list, k: int, radius: int = 2, aligned: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """What moves in frame ``k`` of a list of RGB (H, W, 3) or grey uint8 frames: its luma
+    minus the 3x3 grey dilation of the per-pixel median of its ``radius`` neighbours on each
+    side (without frame ``k``; fewer at the ends), each first aligned to frame ``k`` (see
+    :func:`align`; ``aligned=False``: as they are, for a static camera). Returns the residual
+    (H, W) int16 grey levels and the (H, W) uint8 mask of the pixels every neighbour covers."""
+    ref = _gray(frames[k])
+    others = [j for j in range(max(0, k - radius), min(len(frames), k + radius + 1)) if j != k]
+    if not others:
+        raise ValueError("moving_residual needs at least two frames")
+    valid = np.ones(ref.shape, np.uint8)
+    stack = []
+    for j in others:
+        g = _gray(frames[j])
+        if aligned:
+            g, v = align(ref, g)
+            valid &= v
+        stack.append(g)
+    med = np.median(np.stack(stack), axis=0).astype(np.uint8) if len(stack) > 1 else stack[0]
+    # The dilation: a static speck that the alignment leaves a pixel off still lies under
+    # the background's own copy of it; a particle, gone from the neighbours, does not.
+    bg = cv2.dilate(med, np.ones((3, 3), np.uint8))
+    return ref.astype(np.int16) - bg.astype(np.int16), valid
+
+
+def moving_snow_statistics(frames: list, radius: int = 2, threshold: float = 12.0, min_area: int = 1,
+                           max_area: int = 2500, aligned: bool = True) -> dict:
+    """Particles that move against the scene, frame by frame (:func:`moving_residual` and the
+    connected regions where it reaches ``threshold`` grey levels, ``min_area`` to ``max_area``
+    px, inside the pixels every neighbour covers). Returns ``particles`` (n,) per frame and
+    the pooled ``areas`` (px) and ``contrast`` (each one's peak residual, grey levels)."""
+    counts, areas, contrast = [], [], []
+    for k in range(len(frames)):
+        resid, valid = moving_residual(frames, k, radius, aligned)
+        a, c = _blobs(resid, threshold, min_area, max_area, valid)
+        counts.append(len(a))
+        areas.append(a)
+        contrast.append(c)
+    return {"particles": np.asarray(counts), "areas": _cat(areas), "contrast": _cat(contrast)}
 
 
 def footage_statistics(frames, **kw) -> dict:
@@ -92,8 +178,9 @@ def real_frames(path: str | Path, n: int = 20, width: int = 640) -> list[np.ndar
 
 def realism_sheet(rendered: dict, real: dict, out: str | Path, **kw) -> Path:
     """A PNG: one frame of each rendered recording and of each real footage (name -> list of
-    RGB frames), then particles per frame, the size histogram and the contrast histogram of
-    every one of them (:func:`snow_statistics` with ``kw``)."""
+    consecutive RGB frames), then of every one of them the moving particles per frame
+    (:func:`moving_snow_statistics`), the bright blobs per frame (:func:`snow_statistics`),
+    and the moving particles' size and contrast histograms (``kw``: threshold, areas)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -101,28 +188,32 @@ def realism_sheet(rendered: dict, real: dict, out: str | Path, **kw) -> Path:
 
     groups = [(f"{k} (rendered)", v) for k, v in rendered.items()] + [(f"{k} (real)", v) for k, v in real.items()]
     stats = {name: footage_statistics(frames, **kw) for name, frames in groups}
-    cols = max(3, len(groups))
-    fig = plt.figure(figsize=(max(2.6 * cols, 12), 6.6), dpi=100, layout="constrained")
+    moving = {name: moving_snow_statistics(frames, **kw) for name, frames in groups}
+    cols = max(4, len(groups))
+    fig = plt.figure(figsize=(max(2.6 * cols, 14), 6.8), dpi=100, layout="constrained")
     top, bottom = fig.subfigures(2, 1, height_ratios=[1, 1.5])
     for ax, (name, frames) in zip(top.subplots(1, cols, squeeze=False)[0], groups + [None] * (cols - len(groups))):
         ax.axis("off")
         if name is None:
             continue
         ax.imshow(frames[len(frames) // 2])
-        ax.set_title(f"{name}\n{stats[name]['particles'].mean():.0f} blobs/frame", fontsize=8)
-    a1, a2, a3 = bottom.subplots(1, 3)
-    for name, s in stats.items():
-        a1.plot(s["particles"], label=name)
-    a1.set(xlabel="frame", ylabel="particles", title="particles per frame")
-    a1.legend(fontsize=6)
+        ax.set_title(f"{name}\n{moving[name]['particles'].mean():.0f} moving / "
+                     f"{stats[name]['particles'].mean():.0f} blobs per frame", fontsize=8)
+    a0, a1, a2, a3 = bottom.subplots(1, 4)
+    for name in stats:
+        line, = a0.plot(moving[name]["particles"], label=name)
+        a1.plot(stats[name]["particles"], color=line.get_color(), label=name)
+    a0.set(xlabel="frame", ylabel="particles", title="moving particles per frame\n(frame - aligned temporal median)")
+    a1.set(xlabel="frame", ylabel="blobs", title="bright blobs per frame\n(top-hat: seabed texture counts too)")
+    a0.legend(fontsize=6)
     bins = np.unique(np.geomspace(1, 2500, 25).astype(int))
-    for name, s in stats.items():
+    for name, s in moving.items():
         h, e = np.histogram(s["areas"], bins=bins)
         a2.loglog(0.5 * (e[1:] + e[:-1]), np.maximum(h / max(len(s["particles"]), 1), 1e-3), ".-", label=name)
-    a2.set(xlabel="area (px)", ylabel="particles per frame", title="size histogram")
-    for name, s in stats.items():
+    a2.set(xlabel="area (px)", ylabel="particles per frame", title="size histogram (moving)")
+    for name, s in moving.items():
         a3.hist(s["contrast"], bins=np.arange(0, 130, 4), histtype="step", density=True, label=name)
-    a3.set(xlabel="peak contrast (grey levels)", ylabel="density", title="contrast against local background")
+    a3.set(xlabel="peak contrast (grey levels)", ylabel="density", title="contrast against the scene (moving)")
     out = Path(out)
     with atomic_output(out) as tmp:
         fig.savefig(tmp, format=out.suffix.lstrip(".") or "png")
