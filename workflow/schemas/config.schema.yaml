@@ -258,6 +258,21 @@ properties:
                 beam_deg: {type: number, exclusiveMinimum: 0}
                 spot_fraction: {type: number, minimum: 0, maximum: 1}
                 colour: {type: array, items: {type: number}, minItems: 3, maxItems: 3}
+            randomise:
+              type: object
+              additionalProperties: false
+              description: >-
+                seeded randomisation of the vehicle, so that training sees many lamp layouts and
+                altitudes (marinesnow.sim.randomise): off by default (the lamps section's pair and
+                camera.altitude_m, unchanged bytes); the draws are recorded in meta.json
+              properties:
+                seed: {type: integer, minimum: 0, description: "seed of the draws (default 0)"}
+                lamps: {type: boolean, description: "true: a random lamp layout instead of the symmetric pair (default false)"}
+                lamp_count: {type: array, items: {type: integer, minimum: 1}, minItems: 2, maxItems: 2, description: "[low, high]: how many lamps (default [1, 4])"}
+                lamp_box_m: {type: array, items: {type: number, minimum: 0}, minItems: 2, maxItems: 2, description: "(width, height) of the box around the camera the lamps sit in, lamps.forward_m ahead (default [0.8, 0.4])"}
+                lamp_aim_deg: {type: number, minimum: 0, description: "each lamp's toe-out and tilt off lamps.toe_out_deg / tilt_down_deg, uniform within this (default 10)"}
+                lamp_power: {type: array, items: {type: number, exclusiveMinimum: 0}, minItems: 2, maxItems: 2, description: "[low, high]: each lamp's power as a factor of lamps.power (default [0.5, 1.5])"}
+                altitude_range_m: {type: array, items: {type: number, minimum: 0}, minItems: 2, maxItems: 2, description: "[low, high] with low < high: the camera's altitude uniform in it; else camera.altitude_m (default [0, 0])"}
             sensor:
               type: object
               additionalProperties: false

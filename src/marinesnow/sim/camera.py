@@ -13,6 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .randomise import camera_altitude
+
 
 @dataclass(frozen=True)
 class Intrinsics:
@@ -138,6 +140,7 @@ class Path:
         self.w = {k: _Wander(rng) for k in ("speed", "yaw", "pitch", "roll", "heave", "sway")}
         self.jitter = rng.standard_normal((4096, 3))
         self.start_x = float(spec["start_x_m"])
+        self.altitude = camera_altitude(spec)  # camera.altitude_m, or a seeded draw (randomise)
 
     def pose(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """``(R, c)``: camera-to-world rotation (3, 3) and centre (3,) at time ``t``."""
@@ -145,7 +148,7 @@ class Path:
         if self.kind == "hover":
             x = self.start_x
             y = float(self.scene.pipe_y(x)) + c["lateral_m"]
-            centre = np.array([x, y, c["altitude_m"]])
+            centre = np.array([x, y, self.altitude])
             R = rotation_from_attitude(np.deg2rad(c["heading_deg"]), np.deg2rad(c["pitch_deg"]), 0.0)
             jit = float(c["jitter_px"])
             if jit > 0:
@@ -160,7 +163,7 @@ class Path:
         v = c["speed_mps"]
         x = self.start_x + v * t + v * wa["speed_frac"] * float(self.w["speed"].integral(t))
         y = float(self.scene.pipe_y(x)) + c["lateral_m"] + wa["sway_m"] * float(self.w["sway"](t))
-        z = c["altitude_m"] + wa["heave_m"] * float(self.w["heave"](t))
+        z = self.altitude + wa["heave_m"] * float(self.w["heave"](t))
         yaw = float(self.scene.pipe_heading(x)) + np.deg2rad(c["heading_deg"] + wa["yaw_deg"] * float(self.w["yaw"](t)))
         pitch = np.deg2rad(c["pitch_deg"] + wa["pitch_deg"] * float(self.w["pitch"](t)))
         roll = np.deg2rad(wa["roll_deg"] * float(self.w["roll"](t)))

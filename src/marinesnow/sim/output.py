@@ -179,6 +179,8 @@ def simulate_recording(spec: dict, out_dir: str | os.PathLike, name: str | None 
             "height": H,
             "duration_s": N / rec.fps,
             "depth_frames": len(depth_frames),
+            # the vehicle as rendered: the configured one, or randomise's seeded draw
+            "vehicle": {"altitude_m": rec.path.altitude, "lamps": rec.water.layout.to_json()},
             "visible_particles_mean": float(visible.mean()) if N else 0.0,
             "visible_particles_max": int(visible.max()) if N else 0,
             "files": list(FILES),

@@ -70,6 +70,15 @@ DEFAULTS: dict = {
         "power": 1.0, "spot_deg": 14.0, "beam_deg": 48.0, "spot_fraction": 0.6,
         "colour": [1.0, 0.96, 0.88],
     },
+    "randomise": {                       # seeded vehicle randomisation (off: the lamps and altitude above)
+        "seed": 0,                       # the draw's own seed
+        "lamps": False,                  # true: a random lamp layout instead of the symmetric pair
+        "lamp_count": [1, 4],            # lamps on the vehicle: a whole number in this range
+        "lamp_box_m": [0.8, 0.4],        # their positions: uniform in this (width, height) box around the camera
+        "lamp_aim_deg": 10.0,            # each one's toe-out and tilt off the pair's, uniform within this
+        "lamp_power": [0.5, 1.5],        # each one's power: lamps.power times a factor uniform in this range
+        "altitude_range_m": [0.0, 0.0],  # [lo, hi] with lo < hi: camera altitude uniform in it (else camera.altitude_m)
+    },
     "sensor": {
         "seed": 0,
         "exposure": 1.0,                 # relative to the automatic exposure (grey at 2 m -> mid-grey)
@@ -234,8 +243,17 @@ def resolve_spec(spec: dict, where: str = "simulate.recordings") -> dict:
         raise UserError(f"{where}.snow.size_min_mm", "must be below snow.size_max_mm")
     if full["width"] < 16 or full["height"] < 16:
         raise UserError(f"{where}.width", "frames must be at least 16x16 pixels")
-    if full["camera"]["altitude_m"] <= full["scene"]["pipeline"]["radius_m"] * 2 + 0.3:
-        raise UserError(f"{where}.camera.altitude_m", "puts the camera into the structures; raise it")
+    rz = full["randomise"]
+    for key in ("lamp_count", "lamp_power", "altitude_range_m"):
+        if rz[key][0] > rz[key][1]:
+            raise UserError(f"{where}.randomise.{key}", f"must be a range [low, high], got {rz[key]!r}")
+    if rz["lamp_count"][0] < 1 or any(v != int(v) for v in rz["lamp_count"]):
+        raise UserError(f"{where}.randomise.lamp_count", f"must be whole numbers from 1, got {rz['lamp_count']!r}")
+    lo, hi = rz["altitude_range_m"]
+    altitude = lo if hi > lo else full["camera"]["altitude_m"]
+    if altitude <= full["scene"]["pipeline"]["radius_m"] * 2 + 0.3:
+        key = "randomise.altitude_range_m" if hi > lo else "camera.altitude_m"
+        raise UserError(f"{where}.{key}", "puts the camera into the structures; raise it")
     if full["duration_s"] * full["fps"] < 1:
         raise UserError(f"{where}.duration_s", "gives no frame at this fps")
     return full

@@ -15,6 +15,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from .randomise import lamp_layout
+
 
 class Water:
     """Per-recording optics. ``spec['water']``, ``spec['lamps']``, ``spec['sensor']`` hold the
@@ -28,16 +30,9 @@ class Water:
         self.ambient = np.asarray(w["ambient"], np.float32)
         self.intr = intr
         self.max_range = float(max_range)
-        sep, up, fwd = lamps["separation_m"], lamps["above_m"], lamps["forward_m"]
-        toe = np.deg2rad(lamps["toe_out_deg"])
-        tilt = np.deg2rad(lamps["tilt_down_deg"])
-        self.pos = np.array([[-sep / 2, -up, fwd], [sep / 2, -up, fwd]], np.float32)
-        axes = []
-        for side in (-1, 1):
-            a = np.array([side * np.sin(toe), np.sin(tilt), np.cos(toe) * np.cos(tilt)])
-            axes.append(a / np.linalg.norm(a))
-        self.axis = np.asarray(axes, np.float32)
-        self.power = float(lamps["power"])
+        layout = lamp_layout(spec)  # the configured pair, or a seeded random layout
+        self.layout = layout
+        self.pos, self.axis, self.powers = layout.pos, layout.axis, layout.power
         self.spot_deg = float(lamps["spot_deg"])
         self.beam_deg = float(lamps["beam_deg"])
         self.spot_frac = float(lamps["spot_fraction"])
@@ -66,14 +61,14 @@ class Water:
         normal ``n`` (planes; ``None``: a small sphere, no cosine factor)."""
         x, y, z = P
         out = []
-        for k in range(2):
+        for k in range(len(self.pos)):
             lx, ly, lz = (np.float32(v) for v in self.pos[k])
             ax, ay, az = (np.float32(v) for v in self.axis[k])
             vx, vy, vz = lx - x, ly - y, lz - z
             d2 = np.maximum(vx * vx + vy * vy + vz * vz, np.float32(1e-4))
             inv = 1 / np.sqrt(d2)
             cos_beam = -(vx * ax + vy * ay + vz * az) * inv
-            f = self.beam(cos_beam) * (np.float32(self.power) / d2)
+            f = self.beam(cos_beam) * (np.float32(self.powers[k]) / d2)
             if n is not None:
                 f = f * np.maximum((vx * n[0] + vy * n[1] + vz * n[2]) * inv, 0)
             out.append((f, d2 * inv))
@@ -122,10 +117,10 @@ class Water:
             E = self.irradiance(P).astype(np.float64)
             # Scattering angle between the lamp light's direction and the way back to the camera.
             ph = np.zeros(d.shape[:2])
-            for k in range(2):
+            for k in range(len(self.pos)):
                 inc = P - self.pos[k]
                 inc /= np.linalg.norm(inc, axis=-1, keepdims=True)
-                ph += self._phase(np.einsum("...i,...i->...", inc, -dh)) / 2
+                ph += self._phase(np.einsum("...i,...i->...", inc, -dh)) / len(self.pos)
             integrand[i] = beta_v * E * ph[..., None] * np.exp(-self.c * si)
         cum = np.zeros_like(integrand)
         cum[1:] = np.cumsum(0.5 * (integrand[1:] + integrand[:-1]) * np.diff(s)[:, None, None, None], axis=0)
