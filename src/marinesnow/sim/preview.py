@@ -35,9 +35,18 @@ def realism_preview(recordings: dict, real: list, out: str | Path, n: int = 20) 
     from .realism import real_frames, realism_sheet
 
     rendered = {name: preview_run(spec, name, n) for name, spec in recordings.items()}
+    # One frame width for all (the first recording's): the counts are per frame, so a
+    # paper-size render beside a demo-size one would otherwise count ten times the pixels.
     width = next(iter(rendered.values()))[0].shape[1]
+    rendered = {k: [_fit(f, width) for f in v] for k, v in rendered.items()}
     reals = {Path(p).name if Path(p).name != "images" else Path(p).parent.name: real_frames(p, n, width) for p in real}
     return realism_sheet(rendered, reals, out)
+
+
+def _fit(img: np.ndarray, width: int) -> np.ndarray:
+    if img.shape[1] == width:
+        return img
+    return cv2.resize(img, (width, int(round(img.shape[0] * width / img.shape[1]))), interpolation=cv2.INTER_AREA)
 
 
 def contact_sheet(recordings: dict, out: str | Path, width: int = 560, at: float = 0.5) -> Path:

@@ -73,7 +73,8 @@ def align(ref: np.ndarray, img: np.ndarray, features: int = 300) -> tuple[np.nda
     """``img`` (H, W) uint8 warped onto ``ref`` by one homography (the scene's dominant
     motion: corners tracked by pyramidal Lucas-Kanade, RANSAC; the identity when too few
     corners are found or track, e.g. a static camera), and the (H, W) uint8 mask (1) of the
-    pixels the warp fills."""
+    pixels the warp fills. Nearest-pixel resampling: interpolation would lower the peaks of
+    thin bright lines (grout, cables) below the frame's own, and they would count as moving."""
     H, W = ref.shape
     Hm = np.eye(3)
     pts = cv2.goodFeaturesToTrack(ref, features, 0.01, 6, blockSize=5)
@@ -86,7 +87,7 @@ def align(ref: np.ndarray, img: np.ndarray, features: int = 300) -> tuple[np.nda
                 Hm = M
     if np.allclose(Hm, np.eye(3), atol=1e-4):
         return img, np.ones((H, W), np.uint8)
-    warped = cv2.warpPerspective(img, Hm, (W, H), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    warped = cv2.warpPerspective(img, Hm, (W, H), flags=cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE)
     valid = cv2.warpPerspective(np.ones((H, W), np.uint8), Hm, (W, H), flags=cv2.INTER_NEAREST)
     return warped, cv2.erode(valid, np.ones((5, 5), np.uint8))
 
