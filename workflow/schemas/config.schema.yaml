@@ -290,6 +290,9 @@ properties:
                 exposure_drift_tau_s: {type: number, exclusiveMinimum: 0, description: "damping time of the auto-exposure's swings (period twice that) (default 2)"}
                 wb_drift: {type: number, minimum: 0, description: "white balance drift: relative std of the red and blue gains (default 0.015)"}
                 wb_drift_tau_s: {type: number, exclusiveMinimum: 0, description: "correlation time of the white balance drift (default 5)"}
+                metering: {type: number, minimum: 0, maximum: 1, description: "auto-exposure metered from the scene: each frame's mean exposed green brought towards metering_target by (target/mean)^metering, so a bright close seabed darkens and open water brightens; 0 off (default 0)"}
+                metering_target: {type: number, exclusiveMinimum: 0, description: "the mean exposed green (scene-linear) the metering aims for (default 0.15, about what the demo scenes give at their fixed exposure)"}
+                readout_s: {type: number, minimum: 0, description: "rolling shutter: the time the sensor takes to read its rows out, top to bottom (row time readout_s / height); the scene seen by each row from the vehicle's pose at its time (the particles are not skewed); 0 a global shutter (default 0)"}
             snow:
               type: object
               additionalProperties: false

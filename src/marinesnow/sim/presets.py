@@ -93,6 +93,9 @@ DEFAULTS: dict = {
         "exposure_drift_tau_s": 2.0,     # ... swinging back over this time
         "wb_drift": 0.015,               # white balance drift: relative std of the red and blue gains ...
         "wb_drift_tau_s": 5.0,           # ... correlated over this time
+        "metering": 0.0,                 # auto-exposure from the scene: 0 off, 1 brings the mean all the way to ...
+        "metering_target": 0.15,         # ... this mean exposed green (scene-linear; the demo scenes: 0.12-0.18)
+        "readout_s": 0.0,                # rolling shutter: top-to-bottom row readout time (0: global shutter)
     },
     "snow": {
         "seed": 1,
@@ -160,7 +163,7 @@ _CHOICES = {"path": ("survey", "hover"), "preset": tuple(PRESETS), "water.type":
 _POSITIVE = {"delivery.gop", "duration_s", "fps", "width", "height", "max_range_m", "exposure_s", "camera.hfov_deg",
              "camera.altitude_m", "optics.focus_m", "scene.grid_m", "snow.size_min_mm", "snow.size_max_mm",
              "snow.turbulence_tau_s", "sensor.white", "sensor.flicker_tau_s", "snow.gusts.tau_s", "snow.gusts.patch_m",
-             "sensor.exposure_drift_tau_s", "sensor.wb_drift_tau_s",
+             "sensor.exposure_drift_tau_s", "sensor.wb_drift_tau_s", "sensor.metering_target",
              "scene.pipeline.radius_m", "scene.cable.radius_m", "scene.legs.radius_m", "scene.ripples.wavelength_m"}
 
 
@@ -239,6 +242,8 @@ def resolve_spec(spec: dict, where: str = "simulate.recordings") -> dict:
                 raise UserError(name, f"must be positive, got {v!r}")
             if v < 0 and key not in _SIGNED:
                 raise UserError(name, f"must not be negative, got {v!r}")
+    if full["sensor"]["metering"] > 1:
+        raise UserError(f"{where}.sensor.metering", f"must be from 0 (off) to 1 (full), got {full['sensor']['metering']!r}")
     if full["snow"]["size_min_mm"] >= full["snow"]["size_max_mm"]:
         raise UserError(f"{where}.snow.size_min_mm", "must be below snow.size_max_mm")
     if full["width"] < 16 or full["height"] < 16:

@@ -15,9 +15,11 @@ import numpy as np
 
 from ..sim import raycast
 from .camera import Intrinsics, Path
+from .exposure import exposure_hunting, flicker_series, metered_exposure, wb_drift_series
 from .gusts import gust_series
 from .noise import NoiseBank, gaussian_field
 from .scene import GROWTH, STEEL, Scene, _smoothstep
+from .shutter import apply_rolling_shutter, rolling_shutter_maps, row_times
 from .snow import Particles
 from .snowlayer import snow_layer, visible_particles
 from .water import Water, tone
@@ -38,6 +40,7 @@ class FrameOut:
     alpha: np.ndarray      # (H, W) float32 snow occlusion (0..1)
     particles: np.ndarray  # (m, 6) float32 visible particles: u, v, z, radius_px, diameter_mm, contrast
     in_view: int           # particles drawn (any contrast)
+    exposure: float = 1.0  # the frame's exposure gain (auto-exposure, metering, hunting, flicker)
 
 
 class Recording:
@@ -62,14 +65,16 @@ class Recording:
         self.inv_ray_norm = (1 / self.ray_norm).astype(np.float32)
         self.vignette = self.water.vignette()
         self.gain = self._auto_gain() * float(spec["sensor"]["exposure"])
+        self.gain0 = self.gain  # before the per-frame metering (sensor.metering)
         self.wb = np.asarray(spec["sensor"]["white_balance"], np.float32)
         # The vignetting and the white balance as full (H, W, 3) arrays: numpy multiplies
         # those many times faster than it broadcasts a length-1 or length-3 last axis.
         self.vignette3 = np.ascontiguousarray(np.broadcast_to(self.vignette, (H, W, 3)))
         self.wb3 = np.ascontiguousarray(np.broadcast_to(self.wb, (H, W, 3)))
         self.wb0, self.wb3_0 = self.wb, self.wb3
-        self.flicker = self._flicker() * self._exposure_drift()
-        self.wb_drift = self._wb_drift()
+        s = spec["sensor"]
+        self.flicker = flicker_series(s, self.fps, self.n_frames) * exposure_hunting(s, self.fps, self.n_frames)
+        self.wb_drift = wb_drift_series(s, self.fps, self.n_frames)
         self.gust = gust_series(spec["snow"]["gusts"], int(spec["snow"]["gusts"]["seed"]), self.n_frames, 1.0 / self.fps)
         self.optics = dict(spec["optics"])
         self.optics["psf_px"] = spec["optics"]["psf_mrad"] * 1e-3 * self.intr.fx
@@ -103,17 +108,6 @@ class Recording:
         L = 0.35 * E / np.pi * np.exp(-self.water.c * 2.0)
         return float(0.45 / L[1])
 
-    def _flicker(self) -> np.ndarray:
-        s = self.spec["sensor"]
-        rng = np.random.default_rng(np.random.SeedSequence([int(s["seed"]), 0xF11C]))
-        a = np.exp(-1.0 / (self.fps * s["flicker_tau_s"]))
-        x = np.zeros(self.n_frames)
-        v = rng.standard_normal()
-        for i in range(self.n_frames):
-            x[i] = v
-            v = a * v + np.sqrt(1 - a * a) * rng.standard_normal()
-        return (1 + s["flicker"] * x).astype(np.float32)
-
     def _haze(self, depth: np.ndarray, k: int):
         """The snow's haze in frame ``k`` (H, W, 3), or None: the lamps' cone in the fine
         material that comes with the particles, so it follows the density (and its gusts).
@@ -125,41 +119,13 @@ class Recording:
             return None
         return self.water.haze(depth, beta)
 
-    def _exposure_drift(self) -> np.ndarray:
-        """The camera's auto-exposure hunting (n,): a damped oscillation driven by noise (an
-        AR(2) process in log exposure: it overshoots and swings back over ~``tau``), relative
-        std ``exposure_drift``; the same in both frames (the camera meters the scene)."""
+    def _meter(self, L_bg: np.ndarray) -> None:
+        """Set the exposure of the frame from its scene (``sensor.metering`` > 0; the same in
+        both frames: the camera meters the scene, and the clean twin must share its exposure)."""
         s = self.spec["sensor"]
-        n, amp = self.n_frames, float(s["exposure_drift"])
-        if amp == 0:
-            return np.ones(n, np.float32)
-        rng = np.random.default_rng(np.random.SeedSequence([int(s["seed"]), 0xAE]))
-        r = np.exp(-1.0 / (self.fps * s["exposure_drift_tau_s"]))
-        w = 2 * np.pi / (self.fps * 2 * s["exposure_drift_tau_s"])  # swings with period 2 tau
-        a1, a2 = 2 * r * np.cos(w), -r * r
-        x = np.zeros(n + 50)
-        e = rng.standard_normal(n + 50)
-        for i in range(2, n + 50):
-            x[i] = a1 * x[i - 1] + a2 * x[i - 2] + e[i]
-        x = x[50:]  # a burn-in: roughly stationary from the first frame
-        x /= np.sqrt((1 - a2) / ((1 + a2) * ((1 - a2) ** 2 - a1 * a1)))  # the AR(2)'s stationary std
-        return np.exp(amp * x).astype(np.float32)
-
-    def _wb_drift(self) -> np.ndarray:
-        """The camera's white balance drifting (n, 3) (red and blue gains relative to green,
-        each a slow Gauss-Markov walk of relative std ``wb_drift`` over ``wb_drift_tau_s``)."""
-        s = self.spec["sensor"]
-        n = self.n_frames
-        out = np.ones((n, 3), np.float32)
-        if float(s["wb_drift"]) == 0:
-            return out
-        rng = np.random.default_rng(np.random.SeedSequence([int(s["seed"]), 0x3B]))
-        a = np.exp(-1.0 / (self.fps * s["wb_drift_tau_s"]))
-        v = rng.standard_normal(2)
-        for i in range(n):
-            out[i, 0], out[i, 2] = np.exp(float(s["wb_drift"]) * v)
-            v = a * v + np.sqrt(1 - a * a) * rng.standard_normal(2)
-        return out
+        if float(s["metering"]) > 0:
+            self.gain = self.gain0 * metered_exposure(L_bg, self.vignette, self.gain0, float(s["metering"]),
+                                                      float(s["metering_target"]))
 
     def _white_balance(self, k: int) -> None:
         """Set the white balance of frame ``k`` (``wb`` and its full-frame ``wb3``)."""
@@ -392,6 +358,12 @@ class Recording:
             haze = self._haze(depth, k)
             if haze is not None:  # in both frames: the water the particles float in
                 L_bg = L_bg + haze
+            readout = float(self.spec["sensor"]["readout_s"])
+            if readout > 0:  # rolling shutter: each row from its own pose (the scene, in both frames)
+                rows = [self.path.pose(float(self.times[k]) + dt_row) for dt_row in row_times(H, readout)]
+                maps = rolling_shutter_maps(depth, self.intr.K, (R, c), rows, far=self.max_range * 100)
+                L_bg, depth = apply_rolling_shutter(maps, L_bg, depth, nearest=(1,))
+            self._meter(L_bg)
             S, A, tab = snow_layer(self, k, particles, depth, L_bg)
             rng = np.random.default_rng(np.random.SeedSequence([int(self.spec["sensor"]["seed"]), 0xA015E, k]))
             z = gaussian_field(rng, (H, W, 3))
@@ -414,5 +386,5 @@ class Recording:
                                                         self.wb3.reshape(-1, 3)[at])
             parts = visible_particles(self, tab, L_bg, depth, k, white, thr)
             yield FrameOut(k, float(self.times[k]), (R, c), clean, snowy, depth, alpha.astype(np.float32),
-                           parts, int(len(tab["z"])))
+                           parts, int(len(tab["z"])), float(self.gain * self.flicker[k]))
             particles.advance(dt)
