@@ -26,7 +26,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--real", action="append", metavar="PATH",
                    help="with --preview: also a realism sheet (PNG-stem.realism.png): rendered frames beside these "
                         "real ones (a folder of images or a video; repeatable, e.g. ../shared/data/subvo/images), "
-                        "with particles per frame, size and contrast histograms of both")
+                        "with moving particles (each frame minus the aligned median of its neighbours) and bright blobs "
+                        "per frame, size and contrast histograms of both")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=run)
     return p
