@@ -14,9 +14,9 @@ GUSTY = {"width": 320, "height": 180, "duration_s": 1.6, "start_x_m": 34,
          "snow": {"density_per_m3": 600, "gusts": {"log_std": 0.8, "tau_s": 0.4}}}
 
 
-def _slow_residual(frames, k, radius):
+def _slow_residual(frames, k, radius, slack):
     """The obvious version: per pixel, the median of the neighbours' values, then the largest
-    such median in the 3x3 neighbourhood (edge pixels replicated), subtracted."""
+    such median within ``slack`` px (a square; edge pixels replicated), subtracted."""
     g = [cv2.cvtColor(f, cv2.COLOR_RGB2GRAY).astype(np.int64) for f in frames]
     others = [j for j in range(max(0, k - radius), min(len(g), k + radius + 1)) if j != k]
     H, W = g[0].shape
@@ -27,7 +27,8 @@ def _slow_residual(frames, k, radius):
     out = np.zeros((H, W), np.int64)
     for y in range(H):
         for x in range(W):
-            nb = [med[min(max(y + dy, 0), H - 1), min(max(x + dx, 0), W - 1)] for dy in (-1, 0, 1) for dx in (-1, 0, 1)]
+            span = range(-slack, slack + 1)
+            nb = [med[min(max(y + dy, 0), H - 1), min(max(x + dx, 0), W - 1)] for dy in span for dx in span]
             out[y, x] = g[k][y, x] - max(nb)
     return out
 
@@ -35,10 +36,10 @@ def _slow_residual(frames, k, radius):
 def test_moving_residual_matches_the_slow_reference():
     rng = np.random.default_rng(5)
     frames = [rng.integers(0, 256, (9, 11, 3)).astype(np.uint8) for _ in range(6)]
-    for k, radius in ((0, 2), (2, 2), (5, 1), (3, 3)):
-        fast, valid = moving_residual(frames, k, radius, aligned=False)
+    for k, radius, slack in ((0, 2, 1), (2, 2, 1), (5, 1, 2), (3, 3, 1), (1, 2, 0)):
+        fast, valid = moving_residual(frames, k, radius, aligned=False, slack=slack)
         assert valid.all()
-        assert np.array_equal(fast.astype(np.int64), _slow_residual(frames, k, radius)), (k, radius)
+        assert np.array_equal(fast.astype(np.int64), _slow_residual(frames, k, radius, slack)), (k, radius, slack)
 
 
 def test_align_undoes_a_camera_shift_and_keeps_a_static_view():
@@ -54,8 +55,10 @@ def test_align_undoes_a_camera_shift_and_keeps_a_static_view():
     before = np.abs(moved.astype(int) - base.astype(int))[inner].mean()
     after = np.abs(warped.astype(int) - base.astype(int))[inner].mean()
     assert after < 0.15 * before, (before, after)
-    same, valid = align(base, base.copy())
-    assert np.array_equal(same, base) and valid.all()
+    # a static camera: sensor noise alone is no motion, the frame comes back as it is
+    noisy = np.clip(base.astype(int) + rng.integers(-3, 4, base.shape), 0, 255).astype(np.uint8)
+    same, valid = align(base, noisy)
+    assert same is noisy and valid.all()
 
 
 def test_moving_particles_track_the_simulators_truth_and_ignore_the_seabed():

@@ -72,11 +72,13 @@ def _gray(frame: np.ndarray) -> np.ndarray:
 def align(ref: np.ndarray, img: np.ndarray, features: int = 300) -> tuple[np.ndarray, np.ndarray]:
     """``img`` (H, W) uint8 warped onto ``ref`` by one homography (the scene's dominant
     motion: corners tracked by pyramidal Lucas-Kanade, RANSAC; the identity when too few
-    corners are found or track, e.g. a static camera), and the (H, W) uint8 mask (1) of the
+    corners are found or track, or its corners moved under half a pixel (median): a static
+    camera; then ``img`` itself is returned), and the (H, W) uint8 mask (1) of the
     pixels the warp fills. Nearest-pixel resampling: interpolation would lower the peaks of
     thin bright lines (grout, cables) below the frame's own, and they would count as moving."""
     H, W = ref.shape
     Hm = np.eye(3)
+    shift = 0.0
     pts = cv2.goodFeaturesToTrack(ref, features, 0.01, 6, blockSize=5)
     if pts is not None and len(pts) >= 12:
         nxt, st, _ = cv2.calcOpticalFlowPyrLK(ref, img, pts, None, winSize=(21, 21), maxLevel=3)
@@ -85,18 +87,24 @@ def align(ref: np.ndarray, img: np.ndarray, features: int = 300) -> tuple[np.nda
             M, inl = cv2.findHomography(nxt[ok], pts[ok], cv2.RANSAC, 1.5)
             if M is not None and inl is not None and inl.sum() >= 10:
                 Hm = M
-    if np.allclose(Hm, np.eye(3), atol=1e-4):
-        return img, np.ones((H, W), np.uint8)
+                good = inl.ravel() == 1
+                shift = float(np.median(np.linalg.norm((nxt[ok] - pts[ok])[good].reshape(-1, 2), axis=1)))
+    if shift < 0.5:
+        return img, np.ones((H, W), np.uint8)  # the scene moved under half a pixel: a static camera
     warped = cv2.warpPerspective(img, Hm, (W, H), flags=cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE)
     valid = cv2.warpPerspective(np.ones((H, W), np.uint8), Hm, (W, H), flags=cv2.INTER_NEAREST)
     return warped, cv2.erode(valid, np.ones((5, 5), np.uint8))
 
 
-def moving_residual(frames: list, k: int, radius: int = 2, aligned: bool = True) -> tuple[np.ndarray, np.ndarray]:
+def moving_residual(frames: list, k: int, radius: int = 2, aligned: bool = True,
+                    slack: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     """What moves in frame ``k`` of a list of RGB (H, W, 3) or grey uint8 frames: its luma
-    minus the 3x3 grey dilation of the per-pixel median of its ``radius`` neighbours on each
-    side (without frame ``k``; fewer at the ends), each first aligned to frame ``k`` (see
-    :func:`align`; ``aligned=False``: as they are, for a static camera). Returns the residual
+    minus the grey dilation (a square of side ``2 slack + 1`` px) of the per-pixel median of
+    its ``radius`` neighbours on each side (without frame ``k``; fewer at the ends), each first
+    aligned to frame ``k`` (see :func:`align`; ``aligned=False``: as they are, for a static
+    camera). ``slack`` is how far off the one-homography alignment may leave the scene (its
+    parallax grows with the frame: default 1 px per 320 px of width where the camera moved,
+    1 px where it did not). Returns the residual
     (H, W) int16 grey levels and the (H, W) uint8 mask of the pixels every neighbour covers."""
     ref = _gray(frames[k])
     others = [j for j in range(max(0, k - radius), min(len(frames), k + radius + 1)) if j != k]
@@ -104,28 +112,33 @@ def moving_residual(frames: list, k: int, radius: int = 2, aligned: bool = True)
         raise ValueError("moving_residual needs at least two frames")
     valid = np.ones(ref.shape, np.uint8)
     stack = []
+    moved = False
     for j in others:
         g = _gray(frames[j])
         if aligned:
-            g, v = align(ref, g)
+            w, v = align(ref, g)
+            moved |= w is not g  # (align returns its input when the camera did not move)
+            g = w
             valid &= v
         stack.append(g)
     med = np.median(np.stack(stack), axis=0).astype(np.uint8) if len(stack) > 1 else stack[0]
     # The dilation: a static speck that the alignment leaves a pixel off still lies under
     # the background's own copy of it; a particle, gone from the neighbours, does not.
-    bg = cv2.dilate(med, np.ones((3, 3), np.uint8))
+    if slack is None:
+        slack = max(1, int(round(ref.shape[1] / 320))) if moved else 1
+    bg = cv2.dilate(med, np.ones((2 * slack + 1, 2 * slack + 1), np.uint8))
     return ref.astype(np.int16) - bg.astype(np.int16), valid
 
 
 def moving_snow_statistics(frames: list, radius: int = 2, threshold: float = 12.0, min_area: int = 1,
-                           max_area: int = 2500, aligned: bool = True) -> dict:
+                           max_area: int = 2500, aligned: bool = True, slack: int | None = None) -> dict:
     """Particles that move against the scene, frame by frame (:func:`moving_residual` and the
     connected regions where it reaches ``threshold`` grey levels, ``min_area`` to ``max_area``
     px, inside the pixels every neighbour covers). Returns ``particles`` (n,) per frame and
     the pooled ``areas`` (px) and ``contrast`` (each one's peak residual, grey levels)."""
     counts, areas, contrast = [], [], []
     for k in range(len(frames)):
-        resid, valid = moving_residual(frames, k, radius, aligned)
+        resid, valid = moving_residual(frames, k, radius, aligned, slack)
         a, c = _blobs(resid, threshold, min_area, max_area, valid)
         counts.append(len(a))
         areas.append(a)
