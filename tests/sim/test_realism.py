@@ -75,3 +75,31 @@ def test_moving_particles_track_the_simulators_truth_and_ignore_the_seabed():
     assert still.mean() < 0.1 * truth.mean(), still
     # ... where the top-hat counts the bed's bright specks as snow (why this statistic exists)
     assert footage_statistics(clean, threshold=12)["particles"].mean() > 20 * max(still.mean(), 1)
+
+
+def test_the_dense_refinement_takes_up_the_parallax_of_a_demo_size_survey():
+    # the demo's survey_lowsnow stretch (pipeline and relief near the camera) at its own 640x360,
+    # without snow: one homography leaves many blobs of parallax, the dense flow few
+    spec = {"start_x_m": 0, "path_seed": 1, "duration_s": 1.0, "snow": {"density_per_m3": 0}}
+    clean = [f.clean for f in Recording(resolve_spec(spec)).frames(0, 9)]
+    inner = range(2, 7)  # frames with two neighbours on each side
+    refined = moving_snow_statistics(clean)["particles"][2:7]
+    plain = [_count(*_homography_only(clean, k)) for k in inner]
+    # (measured: 58-218 blobs per frame with the homography alone, 13-22 refined)
+    assert np.mean(refined) < 25 and np.mean(plain) > 4 * max(np.mean(refined), 1), (plain, refined)
+
+
+def _count(resid, valid, threshold=12):
+    mask = ((resid >= threshold) & (valid > 0)).astype(np.uint8)
+    return cv2.connectedComponentsWithStats(mask, connectivity=8)[0] - 1
+
+
+def _homography_only(frames, k):
+    g = [cv2.cvtColor(f, cv2.COLOR_RGB2GRAY) for f in frames]
+    stack, valid = [], np.ones(g[k].shape, np.uint8)
+    for j in (k - 2, k - 1, k + 1, k + 2):
+        w, v = align(g[k], g[j], refine=False)
+        stack.append(w)
+        valid &= v
+    bg = cv2.dilate(np.median(np.stack(stack), axis=0).astype(np.uint8), np.ones((3, 3), np.uint8))
+    return g[k].astype(np.int16) - bg.astype(np.int16), valid

@@ -8,8 +8,8 @@ their contrast against the local background.
 
 A top-hat cannot tell a mote from a bright shell on the seabed: on a textured bed most of its
 blobs are the bed. :func:`moving_snow_statistics` keeps only what moves against the scene: each
-frame minus the median of its neighbours (globally aligned to it first, so a moving camera's
-scene cancels too), dilated by a pixel so that what the alignment leaves of the static texture
+frame minus the median of its neighbours (aligned to it first, one homography and then a dense
+optical flow, so a moving camera's scene cancels too), dilated by a pixel so that what the alignment leaves of the static texture
 does not count. It too needs nothing but the footage.
 """
 
@@ -69,13 +69,14 @@ def _gray(frame: np.ndarray) -> np.ndarray:
     return cv2.cvtColor(np.ascontiguousarray(frame), cv2.COLOR_RGB2GRAY) if frame.ndim == 3 else frame
 
 
-def align(ref: np.ndarray, img: np.ndarray, features: int = 300) -> tuple[np.ndarray, np.ndarray]:
+def align(ref: np.ndarray, img: np.ndarray, features: int = 300, refine: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """``img`` (H, W) uint8 warped onto ``ref`` by one homography (the scene's dominant
     motion: corners tracked by pyramidal Lucas-Kanade, RANSAC; the identity when too few
     corners are found or track, or its corners moved under half a pixel (median): a static
-    camera; then ``img`` itself is returned), and the (H, W) uint8 mask (1) of the
-    pixels the warp fills. Nearest-pixel resampling: interpolation would lower the peaks of
-    thin bright lines (grout, cables) below the frame's own, and they would count as moving."""
+    camera; then ``img`` itself is returned), then with ``refine`` by a dense optical flow
+    (DIS), and the (H, W) uint8 mask (1) of the pixels the homography fills. Nearest-pixel
+    resampling: interpolation would lower the peaks of thin bright lines (grout, cables) below
+    the frame's own, and they would count as moving."""
     H, W = ref.shape
     Hm = np.eye(3)
     shift = 0.0
@@ -93,18 +94,23 @@ def align(ref: np.ndarray, img: np.ndarray, features: int = 300) -> tuple[np.nda
         return img, np.ones((H, W), np.uint8)  # the scene moved under half a pixel: a static camera
     warped = cv2.warpPerspective(img, Hm, (W, H), flags=cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE)
     valid = cv2.warpPerspective(np.ones((H, W), np.uint8), Hm, (W, H), flags=cv2.INTER_NEAREST)
+    if refine:
+        # What one homography leaves (parallax of the pipe and the relief) a dense flow takes
+        # up; a particle, absent from the other frame, gets its surroundings' flow and stays.
+        flow = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_FAST).calc(ref, warped, None)
+        gx, gy = np.meshgrid(np.arange(W, dtype=np.float32), np.arange(H, dtype=np.float32))
+        warped = cv2.remap(warped, gx + flow[..., 0], gy + flow[..., 1], cv2.INTER_NEAREST,
+                           borderMode=cv2.BORDER_REPLICATE)
     return warped, cv2.erode(valid, np.ones((5, 5), np.uint8))
 
 
 def moving_residual(frames: list, k: int, radius: int = 2, aligned: bool = True,
-                    slack: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+                    slack: int = 1) -> tuple[np.ndarray, np.ndarray]:
     """What moves in frame ``k`` of a list of RGB (H, W, 3) or grey uint8 frames: its luma
     minus the grey dilation (a square of side ``2 slack + 1`` px) of the per-pixel median of
     its ``radius`` neighbours on each side (without frame ``k``; fewer at the ends), each first
     aligned to frame ``k`` (see :func:`align`; ``aligned=False``: as they are, for a static
-    camera). ``slack`` is how far off the one-homography alignment may leave the scene (its
-    parallax grows with the frame: default 1 px per 320 px of width where the camera moved,
-    1 px where it did not). Returns the residual
+    camera). ``slack``: how far off (px) the alignment may leave the scene. Returns the residual
     (H, W) int16 grey levels and the (H, W) uint8 mask of the pixels every neighbour covers."""
     ref = _gray(frames[k])
     others = [j for j in range(max(0, k - radius), min(len(frames), k + radius + 1)) if j != k]
@@ -112,26 +118,21 @@ def moving_residual(frames: list, k: int, radius: int = 2, aligned: bool = True,
         raise ValueError("moving_residual needs at least two frames")
     valid = np.ones(ref.shape, np.uint8)
     stack = []
-    moved = False
     for j in others:
         g = _gray(frames[j])
         if aligned:
-            w, v = align(ref, g)
-            moved |= w is not g  # (align returns its input when the camera did not move)
-            g = w
+            g, v = align(ref, g)
             valid &= v
         stack.append(g)
     med = np.median(np.stack(stack), axis=0).astype(np.uint8) if len(stack) > 1 else stack[0]
     # The dilation: a static speck that the alignment leaves a pixel off still lies under
     # the background's own copy of it; a particle, gone from the neighbours, does not.
-    if slack is None:
-        slack = max(1, int(round(ref.shape[1] / 320))) if moved else 1
     bg = cv2.dilate(med, np.ones((2 * slack + 1, 2 * slack + 1), np.uint8))
     return ref.astype(np.int16) - bg.astype(np.int16), valid
 
 
 def moving_snow_statistics(frames: list, radius: int = 2, threshold: float = 12.0, min_area: int = 1,
-                           max_area: int = 2500, aligned: bool = True, slack: int | None = None) -> dict:
+                           max_area: int = 2500, aligned: bool = True, slack: int = 1) -> dict:
     """Particles that move against the scene, frame by frame (:func:`moving_residual` and the
     connected regions where it reaches ``threshold`` grey levels, ``min_area`` to ``max_area``
     px, inside the pixels every neighbour covers). Returns ``particles`` (n,) per frame and
