@@ -258,6 +258,21 @@ properties:
                 beam_deg: {type: number, exclusiveMinimum: 0}
                 spot_fraction: {type: number, minimum: 0, maximum: 1}
                 colour: {type: array, items: {type: number}, minItems: 3, maxItems: 3}
+            randomise:
+              type: object
+              additionalProperties: false
+              description: >-
+                seeded randomisation of the vehicle, so that training sees many lamp layouts and
+                altitudes (marinesnow.sim.randomise): off by default (the lamps section's pair and
+                camera.altitude_m, unchanged bytes); the draws are recorded in meta.json
+              properties:
+                seed: {type: integer, minimum: 0, description: "seed of the draws (default 0)"}
+                lamps: {type: boolean, description: "true: a random lamp layout instead of the symmetric pair (default false)"}
+                lamp_count: {type: array, items: {type: integer, minimum: 1}, minItems: 2, maxItems: 2, description: "[low, high]: how many lamps (default [1, 4])"}
+                lamp_box_m: {type: array, items: {type: number, minimum: 0}, minItems: 2, maxItems: 2, description: "(width, height) of the box around the camera the lamps sit in, lamps.forward_m ahead (default [0.8, 0.4])"}
+                lamp_aim_deg: {type: number, minimum: 0, description: "each lamp's toe-out and tilt off lamps.toe_out_deg / tilt_down_deg, uniform within this (default 10)"}
+                lamp_power: {type: array, items: {type: number, exclusiveMinimum: 0}, minItems: 2, maxItems: 2, description: "[low, high]: each lamp's power as a factor of lamps.power (default [0.5, 1.5])"}
+                altitude_range_m: {type: array, items: {type: number, minimum: 0}, minItems: 2, maxItems: 2, description: "[low, high] with low < high: the camera's altitude uniform in it; else camera.altitude_m (default [0, 0])"}
             sensor:
               type: object
               additionalProperties: false
@@ -275,6 +290,9 @@ properties:
                 exposure_drift_tau_s: {type: number, exclusiveMinimum: 0, description: "damping time of the auto-exposure's swings (period twice that) (default 2)"}
                 wb_drift: {type: number, minimum: 0, description: "white balance drift: relative std of the red and blue gains (default 0.015)"}
                 wb_drift_tau_s: {type: number, exclusiveMinimum: 0, description: "correlation time of the white balance drift (default 5)"}
+                metering: {type: number, minimum: 0, maximum: 1, description: "auto-exposure metered from the scene: each frame's mean exposed green brought towards metering_target by (target/mean)^metering, so a bright close seabed darkens and open water brightens; 0 off (default 0)"}
+                metering_target: {type: number, exclusiveMinimum: 0, description: "the mean exposed green (scene-linear) the metering aims for (default 0.15, about what the demo scenes give at their fixed exposure)"}
+                readout_s: {type: number, minimum: 0, description: "rolling shutter: the time the sensor takes to read its rows out, top to bottom (row time readout_s / height); the scene seen by each row from the vehicle's pose at its time (the particles are not skewed); 0 a global shutter (default 0)"}
             snow:
               type: object
               additionalProperties: false
