@@ -31,15 +31,15 @@ pretrain:
     - {name: render_shallow, store: results/store/clean/survey_c.npy, palette: bright_shallow}
 train:
   preset: tiny
-  steps: 300
+  steps: 1600
   epochs: null
-  batch_size: 2
+  batch_size: 4
   lr: 0.001
-  val_every: 0
-  checkpoint_every: 25
+  val_every: 400
+  checkpoint_every: 100
   keep_checkpoints: 1
   threads: 1
-  loss: {kind: harmless}
+  loss: {kind: harmless, alpha: 1.0, alpha_pos_weight: 10}
 dataset:
   augment:
     crop: 96

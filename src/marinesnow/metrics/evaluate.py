@@ -161,8 +161,8 @@ def evaluate(video: str | os.PathLike, out_dir: str | os.PathLike, opts: Metrics
     first frame (to find it in the ground truth); ``labels``: e.g. sequence and method names
     for the JSON; ``input_video``: the snowy video the method was given, ``gt_files["snow"]`` the
     renderer's snow layer (:mod:`marinesnow.metrics.harm`); ``skip``, ``count``: frames of ``video``
-    before the sequence's first, and the sequence's length (0: to the end; the clean twin is a
-    whole recording, measured on the sequence's frames only). Returns ``metrics.json``'s content.
+    before the sequence's first, and its length (0: to the end; for the clean twin, a whole
+    recording). Returns ``metrics.json``'s content.
     """
     import cv2
 
