@@ -160,9 +160,8 @@ def evaluate(video: str | os.PathLike, out_dir: str | os.PathLike, opts: Metrics
     :func:`load_ground_truth`); ``first_frame``: the recording frame index of the video's
     first frame (to find it in the ground truth); ``labels``: e.g. sequence and method names
     for the JSON; ``input_video``: the snowy video the method was given, ``gt_files["snow"]`` the
-    renderer's snow layer (:mod:`marinesnow.metrics.harm`); ``skip``, ``count``: frames of ``video``
-    before the sequence's first, and its length (0: to the end; for the clean twin, a whole
-    recording). Returns ``metrics.json``'s content.
+    renderer's snow layer (:mod:`marinesnow.metrics.harm`); ``skip``, ``count``: the sequence's
+    frames in ``video`` (the clean twin is a whole recording). Returns ``metrics.json``'s content.
     """
     import cv2
 
