@@ -70,3 +70,35 @@ def test_colour_augmentation_keeps_the_snow_layer_exact():
     assert not np.array_equal(recoloured, clean)
     snowy = add_snow(recoloured, mask)
     assert np.array_equal(snowy, np.clip(recoloured.astype(int) + mask, 0, 255))
+
+
+def test_the_restore_term_teaches_the_restoration_behind_a_closed_gate():
+    """With the gate closed the output is the input whatever the restoration, so only the
+    restore term tells the restoration what the clean frame is under the snow."""
+    clean, centre = _pair()
+    closed = torch.full((2, 1, 24, 24), -30.0)  # σ ≈ 1e-13
+    restored = (centre + 0.1).requires_grad_(True)
+    cfg = {**TrainConfig().loss, "restore": 0.0}
+    loss0, parts0 = training_loss(centre, clean, centre, closed, cfg, restored)
+    assert "restore" not in parts0  # the default: the paper-compatible recipe is unchanged
+    cfg["restore"] = 1.0
+    loss1, parts1 = training_loss(centre, clean, centre, closed, cfg, restored)
+    # the term is the mean |restored − clean| over the flake's (dilated) region only
+    snow = snow_region(centre, clean, cfg["snow_threshold"], cfg["dilate"])
+    want = ((restored - clean).abs() * snow).sum() / (snow.sum() * 3)
+    assert parts1["restore"] == pytest.approx(want.item(), rel=1e-6)
+    loss1.backward()
+    g = restored.grad
+    assert g[:, :, 5:9, 5:9].abs().min() > 0 and g[:, :, 15:, 15:].abs().max() == 0
+    assert loss1.item() == pytest.approx(loss0.item() + parts1["restore"], rel=1e-6)
+
+
+def test_the_model_returns_its_restoration_before_the_gate():
+    torch.manual_seed(0)
+    m = build_model("tiny").eval()
+    x = torch.rand(1, 5, 3, 40, 56) * 2 - 1
+    with torch.no_grad():
+        out, logit, restored = m(x, return_restored=True)
+        assert torch.equal(out, m(x))
+    assert restored.shape == out.shape and (restored - out).abs().max() > 0.05
+    assert torch.allclose(out, x[:, 2] + torch.sigmoid(logit) * (restored - x[:, 2]), atol=1e-6)

@@ -108,30 +108,34 @@ class BVIMamba(nn.Module):
         ph, pw = (-x.shape[-2]) % m, (-x.shape[-1]) % m
         return F.pad(x, (0, pw, 0, ph), mode="replicate") if ph or pw else x
 
-    def _refine(self, front: torch.Tensor, centre: torch.Tensor, H: int, W: int, return_alpha: bool = False):
+    def _refine(self, front: torch.Tensor, centre: torch.Tensor, H: int, W: int, return_alpha: bool = False,
+                return_restored: bool = False):
         feats = self.unet.features(front)
         out = self.unet.conv_out(feats)
         if self.config.residual:
             # the U-Net refines the front end's full-resolution output rather than replacing it:
             # its patch-4 bottleneck alone cannot place pixel-sized corrections (snow flakes)
             out = out + front
-        logit = None
+        restored, logit = out[..., :H, :W], None
         if self.config.head == "gated":
             logit = self.alpha_head(torch.cat([feats, front, centre], dim=1))
             out = centre + torch.sigmoid(logit) * (out - centre)
             logit = logit[..., :H, :W]
         out = out[..., :H, :W]
+        if return_restored:
+            return out, logit, restored
         return (out, logit) if return_alpha else out
 
-    def forward(self, x: torch.Tensor, return_alpha: bool = False):
-        """``return_alpha``: also the snow alpha's logits ``(B, 1, H, W)`` (None for the image head)."""
+    def forward(self, x: torch.Tensor, return_alpha: bool = False, return_restored: bool = False):
+        """``return_alpha``: also the snow alpha's logits ``(B, 1, H, W)`` (None for the image head);
+        ``return_restored``: ``(out, logits, restored)``, the restoration before the gate too."""
         B, T, C, H, W = x.shape
         if T != self.config.frames:
             raise ValueError(f"the model takes {self.config.frames} frames, got {T}")
         xp = self._pad(x.reshape(B, T * C, H, W))
         x = xp.reshape(B, T, C, *xp.shape[-2:])
         front = self.frontend(x)  # the centre frame plus the aligned correction
-        return self._refine(front, x[:, T // 2], H, W, return_alpha)
+        return self._refine(front, x[:, T // 2], H, W, return_alpha, return_restored)
 
     # Video: a frame is part of T consecutive windows; what the model computes of a frame alone
     # (its feature pyramid) is computed once with frame_features and reused by forward_features.

@@ -190,8 +190,8 @@ def _step(run: _Run, frames, clean, value_range, loss_cfg: dict) -> torch.Tensor
     x = to_model_range(frames, value_range).to(run.device, non_blocking=True)
     y = to_model_range(clean, value_range).to(run.device, non_blocking=True)
     with torch.autocast(run.device.type, dtype=run.amp_dtype, enabled=run.amp_dtype is not None):
-        pred, alpha_logit = run.net(x, return_alpha=True)
-    loss, _ = training_loss(pred.float(), y, x[:, x.shape[1] // 2], alpha_logit, loss_cfg)
+        pred, alpha_logit, restored = run.net(x, return_restored=True)
+    loss, _ = training_loss(pred.float(), y, x[:, x.shape[1] // 2], alpha_logit, loss_cfg, restored.float())
     if not torch.isfinite(loss):
         raise FloatingPointError(f"loss became {loss.item()} at step {run.step + 1}")
     run.opt.zero_grad(set_to_none=True)

@@ -32,7 +32,7 @@ def image_gradients(x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
 
 
 def training_loss(pred: torch.Tensor, clean: torch.Tensor, centre: torch.Tensor, alpha_logit: torch.Tensor | None,
-                  cfg: dict) -> tuple[torch.Tensor, dict]:
+                  cfg: dict, restored: torch.Tensor | None = None) -> tuple[torch.Tensor, dict]:
     """The loss of a batch and its parts (floats, for the log).
 
     ``pred``, ``clean``, ``centre`` (the snowy centre input): ``(B, 3, H, W)`` in [-1, 1];
@@ -43,7 +43,10 @@ def training_loss(pred: torch.Tensor, clean: torch.Tensor, centre: torch.Tensor,
     plus ``texture ·`` L1 between the image gradients of ``pred`` and ``clean``, plus ``alpha ·``
     binary cross-entropy of the predicted alpha against the snow region (gated head only; snow
     pixels weighted by ``alpha_pos_weight``: snow is a few per cent of a frame, and unweighted the
-    alpha learns "never snow" first).
+    alpha learns "never snow" first), plus ``restore ·`` L1 of ``restored`` (the gated head's
+    restoration before the gate) against the clean frame on the snow region: through the gate
+    alone the restoration gets gradient only where the gate is open, and a gate in front of a
+    restoration that has not learned closes (measured: the identity by step 1200).
     """
     l1 = F.l1_loss(pred, clean)
     if cfg["kind"] == "l1":
@@ -62,4 +65,9 @@ def training_loss(pred: torch.Tensor, clean: torch.Tensor, centre: torch.Tensor,
         bce = F.binary_cross_entropy_with_logits(alpha_logit.float(), snow, pos_weight=pos)
         loss = loss + cfg["alpha"] * bce
         parts["alpha"] = float(bce.detach())
+    if alpha_logit is not None and restored is not None and cfg.get("restore", 0) > 0:
+        w = snow.sum(dim=(1, 2, 3)).clamp_min(1.0) * restored.shape[1]
+        restore = (((restored - clean).abs() * snow).sum(dim=(1, 2, 3)) / w).mean()
+        loss = loss + cfg["restore"] * restore
+        parts["restore"] = float(restore.detach())
     return loss, parts
