@@ -69,6 +69,14 @@ def test_check_rebuilds_the_weights_to_a_validated_step(trained, tmp_path):
     assert not pretrain.check(tmp_path / "re2", 2, root=root, meta=meta2)["ok"]
 
 
+def test_check_of_weights_shipped_without_a_log_compares_the_out_of_domain_scores(trained, tmp_path):
+    root, info, meta = trained
+    last_only = {k: v for k, v in json.loads(meta.read_text()).items() if k != "validation_log"}
+    (tmp_path / "last.json").write_text(json.dumps(last_only))
+    res = pretrain.check(tmp_path / "r", None, root=root, meta=tmp_path / "last.json")
+    assert res["steps"] == 4 and res["ok"] and res["difference_db"] == pytest.approx(0.0, abs=1e-9)
+
+
 def test_check_refuses_what_it_cannot_compare(trained, tmp_path):
     root, info, meta = trained
     with pytest.raises(UserError, match="no validation at step 3"):
@@ -78,5 +86,9 @@ def test_check_refuses_what_it_cannot_compare(trained, tmp_path):
     (tmp_path / "other.json").write_text(json.dumps(other))
     with pytest.raises(UserError, match="not the ones they were trained on"):
         pretrain.check(tmp_path / "b", 2, root=root, meta=tmp_path / "other.json")
+    last_only = {k: v for k, v in json.loads(meta.read_text()).items() if k != "validation_log"}
+    (tmp_path / "last.json").write_text(json.dumps(last_only))  # weights shipped before the log was kept
+    with pytest.raises(UserError, match=r"no validation at step 2 \(validated at \[4\]\)"):
+        pretrain.check(tmp_path / "d", 2, root=root, meta=tmp_path / "last.json")
     with pytest.raises(UserError, match="no validation log"):
         pretrain.check(tmp_path / "c", None, root=root, meta=tmp_path / "missing.json")

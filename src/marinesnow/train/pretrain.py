@@ -158,7 +158,10 @@ def check(out: str | Path, steps: int | None = None, root: str | Path = ".", met
     meta_path = Path(meta) if meta is not None else WEIGHTS_DIR / "tiny.json"
     try:
         shipped = json.loads(meta_path.read_text())
-        logged = {r["step"]: r["val_psnr"] for r in shipped["validation_log"]}
+        # weights shipped before the log was kept: their out-of-domain scores after the last step
+        by_log = "validation_log" in shipped
+        logged = {r["step"]: r["val_psnr"] for r in shipped["validation_log"]} if by_log else \
+            {int(shipped["steps"]): float(np.mean([r["output_psnr"] for r in shipped["out_of_domain_items"]]))}
     except (OSError, ValueError, KeyError, TypeError) as err:
         raise UserError(meta_path, f"has no validation log to check against ({err})") from None
     steps = steps or max(logged)
@@ -176,7 +179,10 @@ def check(out: str | Path, steps: int | None = None, root: str | Path = ".", met
         raise UserError(recipe, f"plans other training pairs than the shipped weights' ({manifest_hash[:12]} vs "
                                 f"{shipped['manifest_sha256'][:12]}): its sources are not the ones they were trained on")
     train(train_ds, ItemDataset(val), out, cfg, value_range=(0.0, 1.0), resume="auto", data_id=manifest_hash)
-    got = {r["step"]: r["val_psnr"] for r in validation_log(out / "log.csv")}[steps]
+    if by_log:
+        got = {r["step"]: r["val_psnr"] for r in validation_log(out / "log.csv")}[steps]
+    else:
+        got = float(np.mean([r["output_psnr"] for r in score_items(model_enhancer(load_model(out / "model.pt")), val)]))
     return {"steps": steps, "shipped_val_psnr": logged[steps], "rebuilt_val_psnr": got,
             "difference_db": got - logged[steps], "tolerance_db": tolerance_db,
             "ok": abs(got - logged[steps]) <= tolerance_db}
