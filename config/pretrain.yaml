@@ -10,6 +10,15 @@
 # loss {kind: harmless, alpha: 1.0, alpha_pos_weight: 10} so the alpha learns where snow is
 # before it learns "never snow", and more scenes (the simulator's scene randomisation): about an
 # hour on one GPU.
+#
+# Tried on 2026-12-15 (2 shared CPU cores, from scratch): steps 1600, batch 4, crop 96,
+# loss {kind: harmless, alpha: 1.0, alpha_pos_weight: 10}, val_every 400. Validation PSNR (input
+# 35.44 dB): step 400 34.95 (the alpha had learned only the prior, 0.39 on and off the snow, and
+# shifted colours by 2 grey levels), 800 35.19, 1200 35.44 = the input (the gate had closed
+# again). Through the gate alone the restoration learns only where the gate is open, so the
+# gate in front of an untrained restoration closes: train.loss.restore (L1 of the restoration
+# before the gate on the snow) supervises it directly; use restore: 1 in the next long run.
+# Check what ships: `python -m marinesnow.train.pretrain --check --out results/pretrain-check`.
 seed: 2024
 pretrain:
   seed: 7
@@ -31,15 +40,15 @@ pretrain:
     - {name: render_shallow, store: results/store/clean/survey_c.npy, palette: bright_shallow}
 train:
   preset: tiny
-  steps: 1600
+  steps: 300
   epochs: null
-  batch_size: 4
+  batch_size: 2
   lr: 0.001
-  val_every: 400
-  checkpoint_every: 100
+  val_every: 0
+  checkpoint_every: 25
   keep_checkpoints: 1
   threads: 1
-  loss: {kind: harmless, alpha: 1.0, alpha_pos_weight: 10}
+  loss: {kind: harmless}
 dataset:
   augment:
     crop: 96
