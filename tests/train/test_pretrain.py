@@ -71,7 +71,7 @@ def test_check_rebuilds_the_weights_to_a_validated_step(trained, tmp_path):
 
 def test_check_of_weights_shipped_without_a_log_compares_the_out_of_domain_scores(trained, tmp_path):
     root, info, meta = trained
-    last_only = {k: v for k, v in json.loads(meta.read_text()).items() if k != "validation_log"}
+    last_only = {k: v for k, v in json.loads(meta.read_text()).items() if k not in ("validation_log", "data_sha256")}
     (tmp_path / "last.json").write_text(json.dumps(last_only))
     res = pretrain.check(tmp_path / "r", None, root=root, meta=tmp_path / "last.json")
     assert res["steps"] == 4 and res["ok"] and res["difference_db"] == pytest.approx(0.0, abs=1e-9)
@@ -90,5 +90,15 @@ def test_check_refuses_what_it_cannot_compare(trained, tmp_path):
     (tmp_path / "last.json").write_text(json.dumps(last_only))  # weights shipped before the log was kept
     with pytest.raises(UserError, match=r"no validation at step 2 \(validated at \[4\]\)"):
         pretrain.check(tmp_path / "d", 2, root=root, meta=tmp_path / "last.json")
+    changed = json.loads(meta.read_text())
+    changed["data_sha256"] = "f" * 64  # the stores were rebuilt from another render since
+    (tmp_path / "changed.json").write_text(json.dumps(changed))
+    with pytest.raises(UserError, match="reads other pixels"):
+        pretrain.check(tmp_path / "e", 2, root=root, meta=tmp_path / "changed.json")
+    old = {k: v for k, v in json.loads(meta.read_text()).items() if k not in ("validation_log", "data_sha256")}
+    old["out_of_domain_items"] = [{**r, "input_psnr": r["input_psnr"] + 1.0} for r in old["out_of_domain_items"]]
+    (tmp_path / "old.json").write_text(json.dumps(old))  # weights from before the hash: by the inputs' PSNR
+    with pytest.raises(UserError, match="validates on other inputs"):
+        pretrain.check(tmp_path / "f", None, root=root, meta=tmp_path / "old.json")
     with pytest.raises(UserError, match="no validation log"):
         pretrain.check(tmp_path / "c", None, root=root, meta=tmp_path / "missing.json")

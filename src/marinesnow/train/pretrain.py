@@ -106,20 +106,34 @@ class ItemDataset(torch.utils.data.Dataset):
                 torch.from_numpy(it.clean).permute(2, 0, 1).float() / 255)
 
 
+def data_sha256(clean: dict, masks: dict, val: list) -> str:
+    """sha256 of the pixels a recipe trains and validates on: every training source, every snow
+    mask and every validation item, in order (the recipe names files; this is what was in them)."""
+    h = hashlib.sha256()
+    for arrays in (clean, masks):
+        for name, arr in arrays.items():
+            h.update(name.encode())
+            h.update(np.ascontiguousarray(arr).data)
+    for it in val:
+        h.update(np.ascontiguousarray(it.snowy).data)
+        h.update(np.ascontiguousarray(it.clean).data)
+    return h.hexdigest()
+
+
 def _datasets(doc: dict, root: Path, cfg: TrainConfig):
-    """The training Dataset, the validation items and the manifest hash of a recipe."""
+    """The training Dataset, the validation items, the manifest hash and the data hash of a recipe."""
     frames = model_config(cfg.preset, cfg.model).frames
     (pairs, seqs, clean, masks), val, manifest_hash = pretrain_data(doc, root, frames)
     train_ds = PairDataset(pairs, seqs, clean, masks, split="train", frames=frames, crop=cfg.patch,
                            hflip=cfg.hflip, vflip=cfg.vflip, seed=cfg.seed, colour=cfg.colour)
-    return train_ds, val, manifest_hash
+    return train_ds, val, manifest_hash, data_sha256(clean, masks, val)
 
 
 def run(config: str | Path, out: str | Path, ship: bool = False, root: str | Path = ".") -> dict:
     root, out = Path(root), Path(out)
     doc = yaml.safe_load(Path(config).read_text())
     cfg = TrainConfig.from_config(doc, where=str(config))
-    train_ds, val, manifest_hash = _datasets(doc, root, cfg)
+    train_ds, val, manifest_hash, data_hash = _datasets(doc, root, cfg)
     summary = train(train_ds, ItemDataset(val), out, cfg, value_range=(0.0, 1.0), resume="auto",
                     data_id=manifest_hash)
     model = load_model(out / "model.pt")
@@ -128,7 +142,7 @@ def run(config: str | Path, out: str | Path, ship: bool = False, root: str | Pat
     command = f"PYTHONPATH=src python -m marinesnow.train.pretrain --config {config} --out {out}" + \
         (" --ship" if ship else "")
     info = {"preset": cfg.preset, "model_config": summary["model_config"], "train_config": cfg.to_dict(),
-            "recipe": doc, "manifest_sha256": manifest_hash, "steps": summary["steps"],
+            "recipe": doc, "manifest_sha256": manifest_hash, "data_sha256": data_hash, "steps": summary["steps"],
             "train_seconds": summary["train_seconds"], "device": summary["device"],
             "validation": {k: summary.get(k) for k in ("val_psnr", "val_ssim", "input_psnr", "input_ssim")},
             "out_of_domain": ood, "out_of_domain_items": rows, "command": command}
@@ -147,6 +161,24 @@ def validation_log(path: str | Path) -> list[dict]:
     with open(path, newline="") as fh:
         return [{"step": int(r["step"]), "val_psnr": float(r["val_psnr"]), "input_psnr": float(r["input_psnr"])}
                 for r in csv.DictReader(fh) if r.get("val_psnr")]
+
+
+def _check_same_data(recipe: Path, shipped: dict, data_hash: str, val: list, by_log: bool) -> None:
+    """Refuse (one line) to compare a rebuild on other pixels than the shipped weights saw: by
+    the data hash where the JSON has one, else by the validation inputs' mean PSNR."""
+    if "data_sha256" in shipped:
+        if data_hash != shipped["data_sha256"]:
+            raise UserError(recipe, f"reads other pixels than the shipped weights were trained on (data sha256 "
+                                    f"{data_hash[:12]} vs {shipped['data_sha256'][:12]}): the sources have changed")
+        return
+    from ..metrics.groundtruth import psnr  # noqa: PLC0415
+
+    now = float(np.mean([psnr(it.snowy[len(it.snowy) // 2], it.clean) for it in val]))
+    then = shipped["validation_log"][-1]["input_psnr"] if by_log else \
+        float(np.mean([r["input_psnr"] for r in shipped["out_of_domain_items"]]))
+    if abs(now - then) > 1e-3:
+        raise UserError(recipe, f"validates on other inputs than the shipped weights did (mean input PSNR {now:.2f} "
+                                f"vs {then:.2f} dB): the sources have changed since they were trained")
 
 
 def check(out: str | Path, steps: int | None = None, root: str | Path = ".", meta: str | Path | None = None,
@@ -174,10 +206,11 @@ def check(out: str | Path, steps: int | None = None, root: str | Path = ".", met
     recipe = out / "recipe.yaml"
     recipe.write_text(yaml.safe_dump(doc, sort_keys=False))
     cfg = TrainConfig.from_config(doc, where=str(recipe))
-    train_ds, val, manifest_hash = _datasets(doc, Path(root), cfg)
+    train_ds, val, manifest_hash, data_hash = _datasets(doc, Path(root), cfg)
     if manifest_hash != shipped["manifest_sha256"]:
         raise UserError(recipe, f"plans other training pairs than the shipped weights' ({manifest_hash[:12]} vs "
                                 f"{shipped['manifest_sha256'][:12]}): its sources are not the ones they were trained on")
+    _check_same_data(recipe, shipped, data_hash, val, by_log)
     train(train_ds, ItemDataset(val), out, cfg, value_range=(0.0, 1.0), resume="auto", data_id=manifest_hash)
     if by_log:
         got = {r["step"]: r["val_psnr"] for r in validation_log(out / "log.csv")}[steps]
