@@ -93,12 +93,12 @@ def test_check_refuses_what_it_cannot_compare(trained, tmp_path):
     changed = json.loads(meta.read_text())
     changed["data_sha256"] = "f" * 64  # the stores were rebuilt from another render since
     (tmp_path / "changed.json").write_text(json.dumps(changed))
-    with pytest.raises(UserError, match="reads other pixels"):
+    with pytest.raises(UserError, match="trained on other pixels"):
         pretrain.check(tmp_path / "e", 2, root=root, meta=tmp_path / "changed.json")
     old = {k: v for k, v in json.loads(meta.read_text()).items() if k not in ("validation_log", "data_sha256")}
     old["out_of_domain_items"] = [{**r, "input_psnr": r["input_psnr"] + 1.0} for r in old["out_of_domain_items"]]
     (tmp_path / "old.json").write_text(json.dumps(old))  # weights from before the hash: by the inputs' PSNR
-    with pytest.raises(UserError, match="validates on other inputs"):
+    with pytest.raises(UserError, match="validated on other inputs"):
         pretrain.check(tmp_path / "f", None, root=root, meta=tmp_path / "old.json")
     with pytest.raises(UserError, match="no validation log"):
         pretrain.check(tmp_path / "c", None, root=root, meta=tmp_path / "missing.json")

@@ -163,13 +163,13 @@ def validation_log(path: str | Path) -> list[dict]:
                 for r in csv.DictReader(fh) if r.get("val_psnr")]
 
 
-def _check_same_data(recipe: Path, shipped: dict, data_hash: str, val: list, by_log: bool) -> None:
+def _check_same_data(meta_path: Path, shipped: dict, data_hash: str, val: list, by_log: bool) -> None:
     """Refuse (one line) to compare a rebuild on other pixels than the shipped weights saw: by
     the data hash where the JSON has one, else by the validation inputs' mean PSNR."""
     if "data_sha256" in shipped:
         if data_hash != shipped["data_sha256"]:
-            raise UserError(recipe, f"reads other pixels than the shipped weights were trained on (data sha256 "
-                                    f"{data_hash[:12]} vs {shipped['data_sha256'][:12]}): the sources have changed")
+            raise UserError(meta_path, f"was trained on other pixels than the recipe reads today (data sha256 "
+                                       f"{shipped['data_sha256'][:12]} vs {data_hash[:12]}): the sources have changed")
         return
     from ..metrics.groundtruth import psnr  # noqa: PLC0415
 
@@ -177,8 +177,8 @@ def _check_same_data(recipe: Path, shipped: dict, data_hash: str, val: list, by_
     then = shipped["validation_log"][-1]["input_psnr"] if by_log else \
         float(np.mean([r["input_psnr"] for r in shipped["out_of_domain_items"]]))
     if abs(now - then) > 1e-3:
-        raise UserError(recipe, f"validates on other inputs than the shipped weights did (mean input PSNR {now:.2f} "
-                                f"vs {then:.2f} dB): the sources have changed since they were trained")
+        raise UserError(meta_path, f"was validated on other inputs than the recipe gives today (mean input PSNR "
+                                   f"{then:.2f} vs {now:.2f} dB): the sources have changed since it was trained")
 
 
 def check(out: str | Path, steps: int | None = None, root: str | Path = ".", meta: str | Path | None = None,
@@ -210,7 +210,7 @@ def check(out: str | Path, steps: int | None = None, root: str | Path = ".", met
     if manifest_hash != shipped["manifest_sha256"]:
         raise UserError(recipe, f"plans other training pairs than the shipped weights' ({manifest_hash[:12]} vs "
                                 f"{shipped['manifest_sha256'][:12]}): its sources are not the ones they were trained on")
-    _check_same_data(recipe, shipped, data_hash, val, by_log)
+    _check_same_data(meta_path, shipped, data_hash, val, by_log)
     train(train_ds, ItemDataset(val), out, cfg, value_range=(0.0, 1.0), resume="auto", data_id=manifest_hash)
     if by_log:
         got = {r["step"]: r["val_psnr"] for r in validation_log(out / "log.csv")}[steps]
