@@ -8,7 +8,8 @@ loss, Adam at 1e-4, 512×512 patches of 5 frames; AMP on CUDA; several GPUs with
 
 Outputs in ``out_dir``:
 
-* ``log.csv`` — one row per step: ``step, epoch, loss, lr, samples_per_s``, and at every
+* ``log.csv`` — one row per step (flushed to ``.log.tmpPID.csv`` as it comes, renamed when the
+  run completes): ``step, epoch, loss, lr, samples_per_s``, and at every
   validation ``val_psnr, val_ssim`` (the model on the test split) beside ``input_psnr,
   input_ssim`` (the snowy centre frame, the bar to beat);
 * ``checkpoints/step_XXXXXXXX.pt`` — every ``checkpoint_every`` steps, atomically: model,
@@ -206,14 +207,14 @@ def _step(run: _Run, frames, clean, value_range, loss_cfg: dict) -> torch.Tensor
     return lv
 
 
-def _checkpoint(run: _Run, cfg: TrainConfig, out: Path, epoch: int, fingerprint: str) -> None:
+def _checkpoint(run: _Run, cfg: TrainConfig, out: Path, epoch: int, fingerprint: str, log_rows: Path) -> None:
     ckdir = out / "checkpoints"
     save_checkpoint(checkpoint_path(ckdir, run.step), {
         **model_state(run.model), "optimizer": run.opt.state_dict(), "scaler": run.scaler.state_dict(),
         "step": run.step, "epoch": epoch, "rng": rng_state(), "train_config": cfg.to_dict(),
         "fingerprint": fingerprint})
     prune_checkpoints(ckdir, cfg.keep_checkpoints)
-    copy_atomic(out / "log.csv", ckdir / "log.csv")
+    copy_atomic(log_rows, ckdir / "log.csv")  # the log so far (still under its temporary name)
 
 
 def _epoch_batches(cfg: TrainConfig, n: int, per_epoch: int, epoch: int, first: int, rank: int, world: int):
@@ -287,11 +288,13 @@ def train(train_ds, val_ds, out_dir: str | os.PathLike, cfg: TrainConfig, *, val
                 if rank == 0:
                     csv_log.write(row)
                     if cfg.checkpoint_every and (run.step % cfg.checkpoint_every == 0 or run.step == total):
-                        _checkpoint(run, cfg, out, epoch, fingerprint)
+                        _checkpoint(run, cfg, out, epoch, fingerprint, csv_log.tmp)
                 bar.update(1)
                 bar.set_postfix(loss=f"{lv.item():.4f}", rate=f"{rate:.2f}/s")
                 if run.step >= total:
                     break
+        if csv_log is not None:
+            csv_log.commit()
     finally:
         bar.close()
         if csv_log is not None:
