@@ -194,17 +194,18 @@ def materialize(summary: str | Path, split: str, out: str | Path, crop: int | No
     """
     import csv
     import os
-    import shutil
 
     import cv2
+
+    from ..outputs import discard, temporary_path
 
     out = Path(out)
     if out.exists() and any(out.iterdir()):
         raise UserError(out, "exists and is not empty; remove it or choose another output folder")
     ds = PairDataset.from_summary(summary, split=split, root=root, frames=1, crop=crop, train=False)
     n = len(ds) if limit is None else min(limit, len(ds))
-    tmp = out.with_name(f".{out.name}.tmp{os.getpid()}")
-    shutil.rmtree(tmp, ignore_errors=True)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = temporary_path(out)  # a folder: removed on SIGTERM, swept after SIGKILL, like any temporary file
     bar = None
     if progress:
         from tqdm import tqdm
@@ -237,5 +238,5 @@ def materialize(summary: str | Path, split: str, out: str | Path, crop: int | No
     finally:
         if bar is not None:
             bar.close()
-        shutil.rmtree(tmp, ignore_errors=True)
+        discard(tmp)
     return n
