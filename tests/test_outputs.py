@@ -7,6 +7,7 @@ import signal
 import subprocess
 import sys
 import textwrap
+import time
 
 import pytest
 
@@ -45,6 +46,36 @@ def test_a_stale_temp_of_a_dead_process_is_swept_on_the_next_write(tmp_path):
     assert out.read_bytes() == b"done"
     assert not stale.exists() and alive.exists() and other.exists()
     assert sweep_stale(tmp_path / "other.mkv") == [other]
+
+
+def test_a_stale_temp_whose_pid_was_reused_by_a_live_process_is_swept(tmp_path):
+    """A killed writer's PID, reused by a process started after the temp file last changed:
+    that process cannot have written it. PIDs are handed out in order, so temp names for the
+    next PIDs are made first, and then a process is started that takes one of them."""
+    last = int(open("/proc/sys/kernel/ns_last_pid").read())
+    pids = range(last + 1, last + 400)
+    if pids[-1] >= int(open("/proc/sys/kernel/pid_max").read()):
+        pytest.skip("the next PIDs wrap around")
+    for pid in pids:
+        (tmp_path / f".clip.tmp{pid}.mkv").write_bytes(b"half")
+    time.sleep(1.5)  # past the slack between a process's start and its files
+    sleeper = subprocess.Popen(["sleep", "60"])
+    try:
+        if sleeper.pid not in pids:
+            pytest.skip(f"other processes took PIDs {last + 1}..{pids[-1]}")
+        reused = tmp_path / f".clip.tmp{sleeper.pid}.mkv"
+        own = tmp_path / f".clip.tmp{os.getppid()}.mkv"  # a live process's, written after it started: kept
+        own.write_bytes(b"busy")
+        removed = sweep_stale(tmp_path / "clip.mkv")
+        assert sleeper.poll() is None and reused in removed and not reused.exists()
+        assert own.exists() and own not in removed
+        # what is left: files of processes that took a PID while they were being made (other
+        # users of this machine), started before their file, so possibly its writer
+        left = [int(p.name.split("tmp")[1].split(".")[0]) for p in tmp_path.iterdir() if p != own]
+        assert all(os.path.exists(f"/proc/{pid}") for pid in left), left
+    finally:
+        sleeper.kill()
+        sleeper.wait()
 
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])

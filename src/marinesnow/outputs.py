@@ -9,7 +9,8 @@ piling up:
   registered ones before the process dies (an exception removes them in ``atomic_output`` and
   the writers' abort paths);
 - SIGKILL cannot be caught: the next write of the same output sweeps the siblings of processes
-  that no longer exist (:func:`sweep_stale`);
+  that no longer exist, or whose PID a process started after the sibling's last change now
+  holds (:func:`sweep_stale`);
 - ``.dvcignore`` and ``.gitignore`` name the pattern, so DVC never hashes one into an output.
 
 :func:`check_paths` is the one output-path guard of every command that writes: an output that
@@ -26,6 +27,7 @@ import re
 import shutil
 import signal
 import threading
+import time
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 
@@ -47,6 +49,36 @@ def _pid_alive(pid: int) -> bool:
     except PermissionError:
         return True
     return True
+
+
+#: how far a process's start (from /proc, clock ticks) may seem to lie after a file it made
+_START_SLACK_S = 1.0
+
+
+def _started_at(pid: int) -> float | None:
+    """When process ``pid`` started, in seconds since the epoch (``/proc/PID/stat`` field 22,
+    clock ticks since boot); None where that cannot be read (no /proc, another namespace)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        boot = time.time() - time.clock_gettime(time.CLOCK_BOOTTIME)
+        return boot + int(fields[19]) / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError, AttributeError):
+        return None
+
+
+def _owner_alive(pid: int, tmp: Path) -> bool:
+    """Whether the process that wrote ``tmp`` (named after its ``pid``) may still be running:
+    ``pid`` is alive and started before ``tmp`` last changed. A process that started after the
+    file's last change (its ctime, which no writer can set back) cannot have written it: the
+    writer died and the PID was reused."""
+    if not _pid_alive(pid):
+        return False
+    started = _started_at(pid)
+    try:
+        changed = os.stat(tmp, follow_symlinks=False).st_ctime
+    except OSError:
+        return True  # gone already, or not ours to judge
+    return started is None or started <= changed + _START_SLACK_S
 
 
 def _remove(path: Path) -> None:
@@ -86,7 +118,8 @@ def _install_handlers() -> None:
 
 def sweep_stale(path: Path) -> list[Path]:
     """Remove ``.NAME.tmpPID.ext`` siblings of ``path`` left by processes that no longer exist
-    (SIGKILL, a power cut); return what was removed."""
+    (SIGKILL, a power cut), or whose PID was since reused (:func:`_owner_alive`); return what
+    was removed."""
     path = Path(path)
     if not path.parent.is_dir():
         return []
@@ -95,7 +128,7 @@ def sweep_stale(path: Path) -> list[Path]:
     with contextlib.suppress(OSError):
         for sib in path.parent.iterdir():
             m = pattern.match(sib.name)
-            if m and int(m.group(1)) != os.getpid() and not _pid_alive(int(m.group(1))):
+            if m and int(m.group(1)) != os.getpid() and not _owner_alive(int(m.group(1)), sib):
                 _remove(sib)
                 removed.append(sib)
     return removed
