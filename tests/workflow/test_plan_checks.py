@@ -30,7 +30,7 @@ def small(tmp_path_factory) -> tuple[Path, dict]:
 def plan_error(work: Path, extra: dict) -> str:
     (work / "extra.yaml").write_text(yaml.safe_dump(extra))
     r = snakemake(work, "-n", "--configfile", "config/config.yaml", "extra.yaml", check=False)
-    assert r.returncode != 0, r.stdout[-2000:]
+    assert r.returncode == 2, (r.returncode, r.stdout[-2000:], r.stderr[-2000:])  # as the marinesnow commands
     lines = [ln for ln in r.stderr.splitlines() if ln.strip() and not ln.startswith("Using workflow")]
     assert len(lines) == 1 and "Traceback" not in r.stderr, r.stderr[-3000:]
     return lines[0]
@@ -65,7 +65,7 @@ def test_a_dry_run_stops_with_one_line(small, extra, message):
 def test_paper_config_before_its_recordings_exist(tmp_path):
     work = copy_workflow(tmp_path / "repo")
     r = snakemake(work, "-n", "--configfile", "config/paper.yaml", check=False)
-    assert r.returncode != 0
+    assert r.returncode == 2, r.stderr[-2000:]
     assert re.search(r"key 'recordings\.\w+\.path': data/paper/\w+\.mp4 does not exist", r.stderr), r.stderr[-2000:]
 
 
@@ -120,4 +120,35 @@ def test_a_duplicate_key_in_a_config_file_names_the_file_and_line(small):
     work, _ = small
     (work / "dup.yaml").write_text("seed: 1\nseed: 2\n")
     r = snakemake(work, "-n", "--configfile", "config/config.yaml", "dup.yaml", check=False)
-    assert r.returncode != 0 and "dup.yaml:2: is not valid YAML (duplicate key 'seed')" in r.stderr, r.stderr[-2000:]
+    assert r.returncode == 2 and "dup.yaml:2: is not valid YAML (duplicate key 'seed')" in r.stderr, r.stderr[-2000:]
+
+
+def test_a_yaml_syntax_error_in_the_default_config_names_the_file_and_line(small, tmp_path):
+    """`make report` (plain `snakemake`) reads config/config.yaml through the Snakefile's
+    `configfile:`, which the Snakefile reads first with our loader."""
+    work, _ = small
+    text = (work / "config" / "config.yaml").read_text()
+    try:
+        (work / "config" / "config.yaml").write_text("seed: 0\nrecordings: {rec: {path: x.mp4}\nclips: {}\n")
+        r = snakemake(work, "-n", check=False)
+    finally:
+        (work / "config" / "config.yaml").write_text(text)
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip() and not ln.startswith("Using workflow")]
+    assert r.returncode == 2 and len(lines) == 1, r.stderr[-2000:]
+    assert lines[0].startswith("marinesnow: config error: config/config.yaml:3: is not valid YAML"), lines[0]
+
+
+def test_a_yaml_syntax_error_in_a_configfile_is_snakemakes_own_message(small):
+    """What Snakemake 9 does with a YAML syntax error in a --configfile, documented (README "What
+    happens on bad input"): it reads the file in its command line parser, before the Snakefile
+    runs, and replaces the YAML error by a fixed message naming neither the file nor the line
+    (on stdout), exit status 1. No workflow code can improve that without patching Snakemake; this test fails
+    when Snakemake's message changes, so that the README is updated."""
+    work, _ = small
+    (work / "bad.yaml").write_text("seed: 0\nrecordings: {rec: {path: x.mp4}\n")
+    r = snakemake(work, "-n", "--configfile", "config/config.yaml", "bad.yaml", check=False)
+    lines = [ln for ln in r.stdout.splitlines() if ln.strip()]  # on stdout: its logger is not set up yet
+    assert r.returncode == 1, r.stderr[-2000:]
+    assert lines == ["WorkflowError:", "Config file is not valid JSON or YAML. In case of YAML, make sure to not mix "
+                                       "whitespace and tab indentation."], lines
+    assert "bad.yaml" not in r.stdout + r.stderr

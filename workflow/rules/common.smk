@@ -23,7 +23,10 @@ try:
     # what a dry run can know: recordings exist, clips lie within them, boxes inside the frame
     msconfig.check_plan(config, source=CONFIG_SOURCE, cache_path=".snakemake/marinesnow/probe-cache.json")
 except UserError as err:
-    sys.exit(f"marinesnow: config error: {err}")
+    # exit status 2 as the marinesnow commands: Snakemake turns an exception into status 1, but
+    # lets SystemExit through (the API's context managers still clean up; nothing is locked yet)
+    print(f"marinesnow: config error: {err}", file=sys.stderr)
+    sys.exit(2)
 
 
 def config_stamp(path="results/config.sha256", report="results/report.html"):
