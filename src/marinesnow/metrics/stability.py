@@ -10,8 +10,10 @@ inside ``b`` with a one-pixel margin, off the snow in ``a`` at ``p`` and in ``b`
 projection, and not occluded in ``b`` where ``b``'s depth is known.
 
 Sub-pixel jitter or flicker of restored texture — what a 1-px epipolar threshold rejects as an
-outlier — raises this error; the clean twin gives its floor (lighting moves with the camera, so
-it is not zero). A method must not be less stable than its own input (``none``).
+outlier — raises this error. A method must not be less stable than its own input (``none``).
+Lower is not simply better: smoothing lowers it too (a median filter; the H.264 delivery, which
+removes the sensor noise that the lossless clean twin keeps: on the demo's light sequence the
+clean twin has 2.79 grey levels, its H.264 snowy input 1.48), so it is read against the input.
 """
 
 from __future__ import annotations

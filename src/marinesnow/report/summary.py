@@ -34,7 +34,8 @@ COLUMNS = [
     ("keypoints_snow_per_frame", "snow keypoints / frame", "{:.0f}", -1),
     ("psnr_off_snow_vs_input", "off-snow PSNR vs input (dB)", "{:.1f}", 0),
     ("colour_shift_off_snow", "colour shift off snow", "{:.2f}", -1),
-    ("warp_error", "warp error (grey levels)", "{:.2f}", -1),
+    # neither way: smoothing (a median, a codec) lowers it too; only above the input's it flags jitter
+    ("warp_error", "warp error (grey levels)", "{:.2f}", 0),
 ]
 #: A method changes the scene when, off the snow, its output is further from its input than the
 #: clean twin is (where there is one; else than this PSNR in dB), or shifts the mean colour by
