@@ -6,13 +6,13 @@ part of (:class:`StreamingTiledModel`); tiles are blended by :func:`marinesnow.e
 
 from __future__ import annotations
 
-import ctypes
 import hashlib
 
 import numpy as np
 import torch
 
 from ..models.checkpoint import load_model
+from ..models.runtime import keep_freed_memory
 from ..models.weights import shipped_weights
 from .method import Method
 from .tiling import blend, tiled_apply
@@ -75,23 +75,6 @@ class StreamingTiledModel:
         return blend(run_chunk, h, w, self.tile, self.overlap, self.batch, window.device)
 
 
-def _keep_freed_memory() -> None:
-    """Ask glibc to keep freed memory for reuse instead of returning it to the system.
-
-    By default glibc hands every freed block above its mmap threshold (≤ 32 MB) back to the
-    kernel, so each of the model's large temporaries is paid for again in page faults on fresh
-    zeroed pages; on the CPU, keeping them (no mmap, a 1 GiB trim threshold) was measured
-    15-20% faster per tile. The peak memory is what it was; a no-op where libc is not glibc.
-    """
-    try:
-        libc = ctypes.CDLL("libc.so.6")
-        M_TRIM_THRESHOLD, M_MMAP_MAX = -1, -4
-        libc.mallopt(M_MMAP_MAX, 0)
-        libc.mallopt(M_TRIM_THRESHOLD, 1 << 30)
-    except (OSError, AttributeError):
-        pass
-
-
 def model_method(name: str, spec: dict):
     """The ``model`` enhancement method: a trained checkpoint, run tile by tile.
 
@@ -104,7 +87,7 @@ def model_method(name: str, spec: dict):
         spec = {**spec, "checkpoint": str(shipped_weights())}
     device = torch.device(spec.get("device") or ("cuda" if torch.cuda.is_available() else "cpu"))
     if device.type == "cpu":
-        _keep_freed_memory()
+        keep_freed_memory()
     model = load_model(spec["checkpoint"], map_location=device).eval().to(device)
     t = int(model.num_frames)
     tile, overlap, batch = int(spec["tile"]), int(spec["overlap"]), int(spec["batch"])

@@ -49,6 +49,7 @@ from ..models.checkpoint import (
     save_model,
 )
 from ..models.presets import model_config
+from ..models.runtime import keep_freed_memory
 from ..models.weights import resolve_init
 from ..outputs import write_json
 from .config import TrainConfig
@@ -239,6 +240,8 @@ def train(train_ds, val_ds, out_dir: str | os.PathLike, cfg: TrainConfig, *, val
     ckdir = out / "checkpoints"
     out.mkdir(parents=True, exist_ok=True)
     rank, world, device = distributed(cfg)
+    if device.type == "cpu":
+        keep_freed_memory()  # full-frame validation: 1.5x faster, see models.runtime
     if cfg.threads:
         torch.set_num_threads(int(cfg.threads))
     fingerprint = cfg.fingerprint(data_id)
