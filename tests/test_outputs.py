@@ -81,7 +81,10 @@ def test_a_stale_temp_whose_pid_was_reused_by_a_live_process_is_swept(tmp_path):
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
 def test_a_signal_removes_the_temp_files_being_written(tmp_path, sig):
     script = textwrap.dedent(f"""
-        import sys, time
+        import signal, sys, time
+        # as in a foreground process: a job started with `&` by a non-interactive shell (nohup
+        # make test &) inherits SIGINT ignored, and atomic_output rightly keeps an ignored signal
+        signal.signal(signal.SIGINT, signal.default_int_handler)
         from marinesnow.outputs import atomic_output
         with atomic_output({str(tmp_path / "out.bin")!r}) as tmp:
             tmp.write_bytes(b"partial")
@@ -92,6 +95,30 @@ def test_a_signal_removes_the_temp_files_being_written(tmp_path, sig):
     tmp = p.stdout.readline().strip()
     assert os.path.exists(tmp)
     p.send_signal(sig)
+    p.wait(timeout=30)
+    assert p.returncode != 0
+    assert sorted(os.listdir(tmp_path)) == []
+
+
+def test_an_ignored_sigint_stays_ignored(tmp_path):
+    """A background job (``cmd &`` in a script) starts with SIGINT ignored: atomic_output must not
+    turn it back on, and SIGTERM still cleans up."""
+    script = textwrap.dedent(f"""
+        import signal, time
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        from marinesnow.outputs import atomic_output
+        with atomic_output({str(tmp_path / "out.bin")!r}) as tmp:
+            tmp.write_bytes(b"partial")
+            print(tmp, flush=True)
+            time.sleep(60)
+    """)
+    p = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    tmp = p.stdout.readline().strip()
+    p.send_signal(signal.SIGINT)
+    with pytest.raises(subprocess.TimeoutExpired):
+        p.wait(timeout=1.5)
+    assert os.path.exists(tmp)
+    p.send_signal(signal.SIGTERM)
     p.wait(timeout=30)
     assert p.returncode != 0
     assert sorted(os.listdir(tmp_path)) == []
