@@ -17,7 +17,20 @@
 # shifted colours by 2 grey levels), 800 35.19, 1200 35.44 = the input (the gate had closed
 # again). Through the gate alone the restoration learns only where the gate is open, so the
 # gate in front of an untrained restoration closes: train.loss.restore (L1 of the restoration
-# before the gate on the snow) supervises it directly; use restore: 1 in the next long run.
+# before the gate on the snow) supervises it directly.
+# Then with restore: 1.0 (this file with steps 2400, batch_size 4, val_every 400,
+# checkpoint_every 200, loss {kind: harmless, alpha: 1.0, alpha_pos_weight: 10, restore: 1.0};
+# 72 min on one core beside other jobs; bit for bit: step 400 and 1600 matched a second run exactly):
+# validation PSNR 35.26, 35.46, 35.78, 35.99, 36.54, 37.25 dB at steps 400..2400, still rising;
+# out of domain a mean gain of +1.81 dB but 6 of 18 items worse (to -0.99 dB, two of the three
+# real SUBVO frames) with a 1-grey-level colour shift everywhere. Not shipped: the alpha never
+# left its weighted prior (0.36-0.43 off the snow, 0.38-0.52 on it; the dilated snow region is
+# 8 % of a training crop, median 4.8 %, where with pos_weight 10 an alpha that knows nothing
+# settles at 10f/(9f+1) = 0.34-0.47), so the output is a global 40 % blend of the
+# restoration, whose own colour is off by 1.7-3.8 grey levels. The next step is the gate's
+# input, not more steps: give alpha_head the temporal residual (centre minus the per-pixel
+# min/median of the window, the statistic the masks come from; it separates snow at AUC
+# 0.98-0.999 on the renders), then rerun this.
 # Check what ships: `python -m marinesnow.train.pretrain --check --out results/pretrain-check`.
 seed: 2024
 pretrain:

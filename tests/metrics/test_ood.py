@@ -57,8 +57,9 @@ def test_shipped_weights_do_no_harm_out_of_domain(ood_rows):
     assert s["mean_colour_shift"] <= 2.0, s
 
 
-@pytest.mark.xfail(reason="the shipped tiny weights (300 CPU steps) are the identity: their gate closed, as it did "
-                          "in a 1600-step run; the +2 dB bar needs a much longer run (config/pretrain.yaml)",
+@pytest.mark.xfail(reason="the shipped tiny weights (300 CPU steps) are the identity: their gate closed; a 2400-step "
+                          "run gained +1.81 dB but harmed 6 of 18 items, its alpha stuck at its prior "
+                          "(config/pretrain.yaml says what to change next)",
                    strict=False)
 def test_shipped_weights_gain_2db_out_of_domain(ood_rows):
     assert summarize(ood_rows)["mean_psnr_gain_db"] >= 2.0
