@@ -189,11 +189,21 @@ def _tiny(seed=0, **over):
     return model
 
 
-def test_streaming_features_equal_window_by_window_and_are_computed_once():
+@pytest.mark.parametrize("cues", [False, True])
+def test_streaming_features_equal_window_by_window_and_are_computed_once(cues):
     from marinesnow.enhance.model import StreamingTiledModel
 
-    model = _tiny(depths=[1, 1], heads=[2, 2])
+    model = _tiny(depths=[1, 1], heads=[2, 2], snow_cues=cues)
+    if cues:  # an open, cue-driven gate, so that the cues' tiles matter
+        with torch.no_grad():
+            model.alpha_head[0].weight.normal_(0, 0.3)
+            model.alpha_head[-1].bias.zero_()
     frames = [rng.integers(0, 256, (40, 72, 3), dtype=np.uint8) for _ in range(6)]
+    if cues:  # dim noise with bright flakes, a different place each frame: a non-zero temporal cue
+        frames = [f // 4 for f in frames]
+        for f in frames:
+            for y, x in rng.integers(0, (38, 70), (12, 2)):
+                f[y:y + 2, x:x + 2] = 250
     stream = StreamingTiledModel(model, tile=32, overlap=8, batch=2)  # 2x3 tiles, 3 batches
     with torch.inference_mode():
         for idx, win in em.windows(iter(frames), 5, indices=True):

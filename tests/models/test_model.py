@@ -171,9 +171,33 @@ def test_front_end_equals_the_reference_formulation():
     assert all(p.grad is not None for p in model.frontend.parameters())
 
 
-def test_forward_from_per_frame_features_equals_forward():
-    model = _deforming(micro()).eval()
+@pytest.mark.parametrize("cues", [False, True])
+def test_forward_from_per_frame_features_equals_forward(cues):
+    model = _deforming(micro(snow_cues=cues)).eval()
     x = torch.rand(2, 5, 3, 13, 29) * 2 - 1
     with torch.no_grad():
+        if cues:
+            model.alpha_head[-1].bias.zero_()
         feats = [model.frame_features(x[:, t]) for t in range(5)]
-        assert torch.allclose(model.forward_features(feats, x[:, 2]), model(x), atol=1e-6, rtol=1e-6)
+        window = x if cues else None
+        assert torch.allclose(model.forward_features(feats, x[:, 2], window), model(x), atol=1e-6, rtol=1e-6)
+        if cues:
+            with pytest.raises(ValueError, match="window"):
+                model.forward_features(feats, x[:, 2])
+
+
+def test_the_snow_cues_reach_the_alpha():
+    m = micro(snow_cues=True).eval()
+    assert m.alpha_head[0].in_channels == m.config.embed_dim + 6 + 2
+    x = torch.rand(1, 5, 3, 16, 16) * 2 - 1
+    flake = x.clone()
+    flake[:, 2, :, 6:9, 6:9] = 1.0  # a bright flake in the centre frame only
+    with torch.no_grad():
+        m.alpha_head[0].weight.zero_()
+        m.alpha_head[0].weight[:, -2:] = 1.0  # the head sees the cues alone
+        m.alpha_head[0].bias.zero_()
+        _, a0 = m(x, return_alpha=True)
+        _, a1 = m(flake, return_alpha=True)
+    assert (a1 - a0)[0, 0, 6:9, 6:9].abs().min() > 0
+    with pytest.raises(UserError, match="gated"):
+        model_config("tiny", {"head": "image", "snow_cues": True}, where="x")

@@ -7,6 +7,7 @@ import pytest
 
 from marinesnow.errors import UserError
 from marinesnow.models.checkpoint import load_model
+from marinesnow.models.presets import ModelConfig
 from marinesnow.models.weights import WEIGHTS_DIR, sha256_of, shipped_weights
 
 
@@ -16,7 +17,8 @@ def test_shipped_weights_load_and_match_their_json():
     assert info["sha256"] == sha256_of(pt)
     assert {"command", "manifest_sha256", "validation", "out_of_domain", "train_config"} <= set(info)
     model = load_model(pt)
-    assert model.config.head == "gated" and model.config.to_dict() == info["model_config"]
+    # (a JSON from before a config key was added lacks it; the key's default is what loads)
+    assert model.config.head == "gated" and model.config == ModelConfig.from_dict(info["model_config"])
 
 
 def test_missing_and_corrupt_weights_are_one_line_naming_the_file(tmp_path):

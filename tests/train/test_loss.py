@@ -93,6 +93,34 @@ def test_the_restore_term_teaches_the_restoration_behind_a_closed_gate():
     assert loss1.item() == pytest.approx(loss0.item() + parts1["restore"], rel=1e-6)
 
 
+def test_the_restore_term_on_the_whole_frame():
+    clean, centre = _pair()
+    closed = torch.full((2, 1, 24, 24), -30.0)
+    restored = (clean + 0.1).requires_grad_(True)  # a colour cast everywhere, off the snow too
+    cfg = {**TrainConfig().loss, "restore": 1.0}
+    assert cfg["restore_on"] == "snow"  # the default
+    _, on_snow = training_loss(centre, clean, centre, closed, cfg, restored)
+    loss, on_all = training_loss(centre, clean, centre, closed, {**cfg, "restore_on": "all"}, restored)
+    assert on_snow["restore"] == pytest.approx(0.1, rel=1e-5) and on_all["restore"] == pytest.approx(0.1, rel=1e-5)
+    loss.backward()
+    assert restored.grad[:, :, 15:, 15:].abs().min() > 0  # the cast off the snow is taught away as well
+
+
+def test_the_alpha_can_have_its_own_threshold():
+    clean, centre = _pair()
+    centre[:, :, 15:18, 15:18] += 0.1  # faint haze: 12.75 levels, snow at 10, not at 30
+    logit = torch.full((2, 1, 24, 24), 2.0)
+    cfg = {**TrainConfig().loss, "alpha": 1.0}
+    assert cfg["alpha_threshold"] is None
+    _, p10 = training_loss(centre, clean, centre, logit, cfg)
+    _, p30 = training_loss(centre, clean, centre, logit, {**cfg, "alpha_threshold": 30})
+    for parts, thr in ((p10, 10), (p30, 30)):
+        target = snow_region(centre, clean, thr, cfg["dilate"])
+        want = F.binary_cross_entropy_with_logits(logit, target)
+        assert parts["alpha"] == pytest.approx(want.item(), rel=1e-6)
+    assert p10["alpha"] != pytest.approx(p30["alpha"])
+
+
 def test_the_model_returns_its_restoration_before_the_gate():
     torch.manual_seed(0)
     m = build_model("tiny").eval()

@@ -70,7 +70,10 @@ class StreamingTiledModel:
                     per_frame[k] = self.model.frame_features(tiles(t, chunk))
                     self.computed += 1
                 feats.append(per_frame[k])
-            return self.model.forward_features(feats, tiles(centre, chunk))
+            window_tiles = None
+            if self.model.config.snow_cues:
+                window_tiles = torch.stack([tiles(t, chunk) for t in range(len(indices))], dim=1)
+            return self.model.forward_features(feats, tiles(centre, chunk), window_tiles)
 
         return blend(run_chunk, h, w, self.tile, self.overlap, self.batch, window.device)
 

@@ -8,6 +8,7 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 from .blocks import DualUpsample, LayerNorm2d, MambaBlock, PatchEmbed, PatchMerging
+from .cues import CUES, snow_cues
 from .pcd import AlignmentFrontEnd
 from .presets import ModelConfig
 from .ss2d import SS2D
@@ -87,7 +88,8 @@ class BVIMamba(nn.Module):
             nn.init.zeros_(self.unet.conv_out.weight)
         if cfg.head == "gated":
             e = cfg.embed_dim
-            self.alpha_head = nn.Sequential(nn.Conv2d(e + 2 * cfg.in_ch, e, 3, 1, 1), nn.GELU(),
+            cues = len(CUES) if cfg.snow_cues else 0
+            self.alpha_head = nn.Sequential(nn.Conv2d(e + 2 * cfg.in_ch + cues, e, 3, 1, 1), nn.GELU(),
                                             nn.Conv2d(e, 1, 3, 1, 1))
             nn.init.constant_(self.alpha_head[-1].bias, cfg.alpha_bias)
 
@@ -109,7 +111,7 @@ class BVIMamba(nn.Module):
         return F.pad(x, (0, pw, 0, ph), mode="replicate") if ph or pw else x
 
     def _refine(self, front: torch.Tensor, centre: torch.Tensor, H: int, W: int, return_alpha: bool = False,
-                return_restored: bool = False):
+                return_restored: bool = False, window: torch.Tensor | None = None):
         feats = self.unet.features(front)
         out = self.unet.conv_out(feats)
         if self.config.residual:
@@ -118,7 +120,10 @@ class BVIMamba(nn.Module):
             out = out + front
         restored, logit = out[..., :H, :W], None
         if self.config.head == "gated":
-            logit = self.alpha_head(torch.cat([feats, front, centre], dim=1))
+            parts = [feats, front, centre]
+            if self.config.snow_cues:
+                parts.append(snow_cues(window))
+            logit = self.alpha_head(torch.cat(parts, dim=1))
             out = centre + torch.sigmoid(logit) * (out - centre)
             logit = logit[..., :H, :W]
         out = out[..., :H, :W]
@@ -135,7 +140,7 @@ class BVIMamba(nn.Module):
         xp = self._pad(x.reshape(B, T * C, H, W))
         x = xp.reshape(B, T, C, *xp.shape[-2:])
         front = self.frontend(x)  # the centre frame plus the aligned correction
-        return self._refine(front, x[:, T // 2], H, W, return_alpha, return_restored)
+        return self._refine(front, x[:, T // 2], H, W, return_alpha, return_restored, window=x)
 
     # Video: a frame is part of T consecutive windows; what the model computes of a frame alone
     # (its feature pyramid) is computed once with frame_features and reused by forward_features.
@@ -144,15 +149,23 @@ class BVIMamba(nn.Module):
         """``(N, 3, H, W)`` → the per-frame features :meth:`forward_features` takes (padded inside)."""
         return self.frontend.frame_features(self._pad(frames))
 
-    def forward_features(self, feats: list[list[torch.Tensor]], centre: torch.Tensor) -> torch.Tensor:
+    def forward_features(self, feats: list[list[torch.Tensor]], centre: torch.Tensor,
+                         window: torch.Tensor | None = None) -> torch.Tensor:
         """``forward`` of a window from its ``T`` frames' :meth:`frame_features` (batch ``B`` each)
         and its centre frame ``(B, 3, H, W)`` → ``(B, 3, H, W)``; equal to ``forward`` of the
-        window up to float rounding."""
+        window up to float rounding. A model with ``snow_cues`` also needs the ``window`` itself,
+        ``(B, T, 3, H, W)``."""
         if len(feats) != self.config.frames:
             raise ValueError(f"the model takes {self.config.frames} frames, got {len(feats)}")
         H, W = centre.shape[-2:]
+        if self.config.snow_cues:
+            if window is None:
+                raise ValueError("a model with snow_cues needs the window's frames")
+            B, T, C = window.shape[:3]
+            wp = self._pad(window.reshape(B, T * C, H, W))
+            window = wp.reshape(B, T, C, *wp.shape[-2:])
         centre = self._pad(centre)
-        return self._refine(self.frontend.fuse(feats, centre), centre, H, W)
+        return self._refine(self.frontend.fuse(feats, centre), centre, H, W, window=window)
 
 
 def _init_linear(m: nn.Module) -> None:

@@ -25,7 +25,10 @@ class ModelConfig:
     predicted snow alpha ``g`` in [0, 1] blends the restoration into the centre input,
     ``out = centre + g · (restored − centre)``: where ``g`` is 0 the input passes through
     untouched, so colour and texture off the snow cannot change; ``alpha_bias`` is the initial
-    logit of ``g``, near 0 so the untrained model is close to the identity).
+    logit of ``g``, near 0 so the untrained model is close to the identity). ``snow_cues``:
+    the alpha also sees two fixed maps of where snow is likely (:mod:`marinesnow.models.cues`:
+    the centre frame's white top-hat and its brightness over the neighbours), so that it can
+    find the flakes before the network's features have learned to.
     """
 
     frames: int = 5
@@ -46,6 +49,7 @@ class ModelConfig:
     residual: bool = True
     head: str = "image"  # old model files (without the key) are image-head models
     alpha_bias: float = -4.0
+    snow_cues: bool = False  # model files from before the key have none
 
     def __post_init__(self):
         object.__setattr__(self, "depths", tuple(int(d) for d in self.depths))
@@ -60,6 +64,8 @@ class ModelConfig:
                 problems.append(f"heads[{i}] = {h} must divide stage {i}'s {self.embed_dim * 2 ** i} channels")
         if self.head not in HEADS:
             problems.append(f"head must be one of {', '.join(HEADS)}, got {self.head!r}")
+        if self.snow_cues and self.head != "gated":
+            problems.append("snow_cues needs the gated head")
         if self.num_feat % self.deformable_groups:
             problems.append(f"deformable_groups {self.deformable_groups} must divide num_feat {self.num_feat}")
         if problems:

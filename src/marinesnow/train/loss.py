@@ -43,10 +43,16 @@ def training_loss(pred: torch.Tensor, clean: torch.Tensor, centre: torch.Tensor,
     plus ``texture ·`` L1 between the image gradients of ``pred`` and ``clean``, plus ``alpha ·``
     binary cross-entropy of the predicted alpha against the snow region (gated head only; snow
     pixels weighted by ``alpha_pos_weight``: snow is a few per cent of a frame, and unweighted the
-    alpha learns "never snow" first), plus ``restore ·`` L1 of ``restored`` (the gated head's
+    alpha learns "never snow" first; ``alpha_threshold``, where given, is the alpha's own snow
+    threshold: the region above 10 levels is mostly the masks' faint haze and sensor noise, median
+    4–10 levels on the out-of-domain items, which no cue can tell from the scene, and an alpha
+    taught it stays at its prior everywhere), plus ``restore ·`` L1 of ``restored`` (the gated head's
     restoration before the gate) against the clean frame on the snow region: through the gate
     alone the restoration gets gradient only where the gate is open, and a gate in front of a
-    restoration that has not learned closes (measured: the identity by step 1200).
+    restoration that has not learned closes (measured: the identity by step 1200). With
+    ``restore_on: all`` that L1 covers the whole frame, so the restoration is the identity off
+    the snow too and a gate that opens there by mistake changes little (on the snow alone, a
+    2400-step run's restoration was off by 1.7–3.8 grey levels of colour everywhere else).
     """
     l1 = F.l1_loss(pred, clean)
     if cfg["kind"] == "l1":
@@ -62,12 +68,16 @@ def training_loss(pred: torch.Tensor, clean: torch.Tensor, centre: torch.Tensor,
     parts = {"l1": float(l1.detach()), "identity": float(identity.detach()), "texture": float(texture.detach())}
     if alpha_logit is not None and cfg["alpha"] > 0:
         pos = torch.tensor(float(cfg["alpha_pos_weight"]), device=snow.device)
-        bce = F.binary_cross_entropy_with_logits(alpha_logit.float(), snow, pos_weight=pos)
+        target = snow
+        if cfg.get("alpha_threshold") is not None:
+            target = snow_region(centre, clean, cfg["alpha_threshold"], cfg["dilate"])
+        bce = F.binary_cross_entropy_with_logits(alpha_logit.float(), target, pos_weight=pos)
         loss = loss + cfg["alpha"] * bce
         parts["alpha"] = float(bce.detach())
     if alpha_logit is not None and restored is not None and cfg.get("restore", 0) > 0:
-        w = snow.sum(dim=(1, 2, 3)).clamp_min(1.0) * restored.shape[1]
-        restore = (((restored - clean).abs() * snow).sum(dim=(1, 2, 3)) / w).mean()
+        region = snow if cfg.get("restore_on", "snow") == "snow" else torch.ones_like(snow)
+        w = region.sum(dim=(1, 2, 3)).clamp_min(1.0) * restored.shape[1]
+        restore = (((restored - clean).abs() * region).sum(dim=(1, 2, 3)) / w).mean()
         loss = loss + cfg["restore"] * restore
         parts["restore"] = float(restore.detach())
     return loss, parts

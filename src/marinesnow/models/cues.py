@@ -1,0 +1,62 @@
+"""Snow cues: two fixed (parameter-free) maps that say where a window's centre frame has snow,
+for the gated head's alpha.
+
+Marine snow is small, bright and moving. In a window ``(B, T, C, H, W)``:
+
+* **spatial** — the white top-hat of the centre frame, ``centre − opening_k(centre)`` (grey
+  opening with a ``k × k`` square: erosion, then dilation): what is brighter than everything
+  within a flake's size around it. The minimum over the colour channels, since snow brightens
+  every channel and a coloured detail (a red sponge) brightens one.
+* **temporal** — per neighbour frame ``j``, ``centre − dilation_s(frame_j)``: what is brighter
+  than the neighbour anywhere within ``s // 2`` pixels (the scene's motion between frames), the
+  minimum over channels; then the median over the neighbours (a flake passing through one
+  neighbour does not hide the centre's). The statistic the snow masks come from (the temporal
+  median), made tolerant of a moving camera.
+
+Both are clamped at zero, in the model's units (``[-1, 1]`` images: 1 = 127.5 grey levels),
+times ``scale``. Measured on the out-of-domain items (``metrics.ood``), the spatial cue finds
+flakes brighter than 30 levels at an ROC AUC of 0.84–0.95 on real SUBVO frames and 0.89–1.0 on
+the renders; the temporal one is weaker (0.5–0.84: slow snow stays put between frames) but
+independent of texture. The head learns how to combine them with the network's features.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+
+#: the cues' channels, in order
+CUES = ("spatial", "temporal")
+
+
+def erode(x: torch.Tensor, k: int) -> torch.Tensor:
+    """Grey erosion of ``(N, C, H, W)`` with a ``k × k`` square (``k`` odd; the border is not padded with values)."""
+    return -F.max_pool2d(-x, k, 1, k // 2)
+
+
+def dilate(x: torch.Tensor, k: int) -> torch.Tensor:
+    """Grey dilation of ``(N, C, H, W)`` with a ``k × k`` square (``k`` odd)."""
+    return F.max_pool2d(x, k, 1, k // 2)
+
+
+def snow_cues(x: torch.Tensor, k: int = 9, s: int = 5, scale: float = 4.0) -> torch.Tensor:
+    """``(B, T, C, H, W)`` window → ``(B, 2, H, W)``: the :data:`CUES` of its centre frame.
+
+    With one frame the temporal cue is zero.
+    """
+    if k % 2 == 0 or s % 2 == 0:
+        raise ValueError(f"the cues' windows must be odd, got k={k}, s={s}")
+    B, T, C, H, W = x.shape
+    c = x[:, T // 2]
+    spatial = (c - dilate(erode(c, k), k)).amin(dim=1, keepdim=True)
+    nbrs = [j for j in range(T) if j != T // 2]
+    if nbrs:
+        d = dilate(x[:, nbrs].reshape(B * len(nbrs), C, H, W), s).reshape(B, len(nbrs), C, H, W)
+        per = (c.unsqueeze(1) - d).amin(dim=2)  # (B, T - 1, H, W)
+        srt = per.sort(dim=1).values
+        n = len(nbrs)
+        temporal = 0.5 * (srt[:, (n - 1) // 2] + srt[:, n // 2])  # the median (mean of the middle two)
+        temporal = temporal.unsqueeze(1)
+    else:
+        temporal = torch.zeros_like(spatial)
+    return torch.cat([spatial, temporal], dim=1).clamp_min(0) * scale
