@@ -100,8 +100,9 @@ def test_the_restore_term_on_the_whole_frame():
     cfg = {**TrainConfig().loss, "restore": 1.0}
     assert cfg["restore_on"] == "snow"  # the default
     _, on_snow = training_loss(centre, clean, centre, closed, cfg, restored)
-    loss, on_all = training_loss(centre, clean, centre, closed, {**cfg, "restore_on": "all"}, restored)
-    assert on_snow["restore"] == pytest.approx(0.1, rel=1e-5) and on_all["restore"] == pytest.approx(0.1, rel=1e-5)
+    loss, on_both = training_loss(centre, clean, centre, closed, {**cfg, "restore_on": "both"}, restored)
+    # each region its own mean: 0.1 on the snow plus 0.1 off it
+    assert on_snow["restore"] == pytest.approx(0.1, rel=1e-5) and on_both["restore"] == pytest.approx(0.2, rel=1e-5)
     loss.backward()
     assert restored.grad[:, :, 15:, 15:].abs().min() > 0  # the cast off the snow is taught away as well
 

@@ -598,7 +598,7 @@ properties:
           alpha_pos_weight: {type: number, exclusiveMinimum: 0, default: 1.0, description: "weight of the snow pixels in the alpha's cross-entropy (snow is a few per cent of a frame; 10 opens the gate sooner)"}
           restore: {type: number, minimum: 0, default: 0, description: "weight of L1 between the gated head's restoration before the gate and clean, on the snow region (0: the restoration learns only through the gate)"}
           alpha_threshold: {type: [number, "null"], minimum: 0, default: null, description: "grey levels of |M_t| above which the alpha's target is snow (null: snow_threshold); the flakes, not the masks' faint haze"}
-          restore_on: {enum: [snow, all], default: snow, description: "where the restore term applies: the snow region, or the whole frame (the restoration is then the identity off the snow as well)"}
+          restore_on: {enum: [snow, both], default: snow, description: "where the restore term applies: the snow region, or both the snow region and the rest of the frame, each its own mean (the restoration is then the identity off the snow as well)"}
           snow_threshold: {type: number, minimum: 0, default: 10, description: "grey levels of |M_t| above which a pixel is snow (the masks carry a few levels of noise)"}
           dilate: {type: integer, minimum: 0, default: 1, description: "pixels the snow region is grown by"}
       steps:

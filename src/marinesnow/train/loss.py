@@ -50,9 +50,11 @@ def training_loss(pred: torch.Tensor, clean: torch.Tensor, centre: torch.Tensor,
     restoration before the gate) against the clean frame on the snow region: through the gate
     alone the restoration gets gradient only where the gate is open, and a gate in front of a
     restoration that has not learned closes (measured: the identity by step 1200). With
-    ``restore_on: all`` that L1 covers the whole frame, so the restoration is the identity off
-    the snow too and a gate that opens there by mistake changes little (on the snow alone, a
-    2400-step run's restoration was off by 1.7–3.8 grey levels of colour everywhere else).
+    ``restore_on: both`` the mean over the rest of the frame is added (each region its own
+    mean), so the restoration is the identity off the snow too and a gate that opens there by
+    mistake changes little (on the snow alone, a 2400-step run's restoration was off by 1.7–3.8
+    grey levels of colour everywhere else; one mean over the whole frame, where snow is a few
+    per cent, taught the restoration nothing but the identity in 400 steps).
     """
     l1 = F.l1_loss(pred, clean)
     if cfg["kind"] == "l1":
@@ -75,9 +77,9 @@ def training_loss(pred: torch.Tensor, clean: torch.Tensor, centre: torch.Tensor,
         loss = loss + cfg["alpha"] * bce
         parts["alpha"] = float(bce.detach())
     if alpha_logit is not None and restored is not None and cfg.get("restore", 0) > 0:
-        region = snow if cfg.get("restore_on", "snow") == "snow" else torch.ones_like(snow)
-        w = region.sum(dim=(1, 2, 3)).clamp_min(1.0) * restored.shape[1]
-        restore = (((restored - clean).abs() * region).sum(dim=(1, 2, 3)) / w).mean()
+        regions = [snow] if cfg.get("restore_on", "snow") == "snow" else [snow, off]
+        restore = sum((((restored - clean).abs() * r).sum(dim=(1, 2, 3)) /
+                       (r.sum(dim=(1, 2, 3)).clamp_min(1.0) * restored.shape[1])).mean() for r in regions)
         loss = loss + cfg["restore"] * restore
         parts["restore"] = float(restore.detach())
     return loss, parts
