@@ -97,6 +97,29 @@ def summarize(rows: list[dict]) -> dict:
             "mean_psnr_off_snow": float(np.mean([r["psnr_off_snow"] for r in rows]))}
 
 
+def oracle_gains(items: list[OodItem], thresholds=(10, 20, 30, 60)) -> list[dict]:
+    """The ceiling of snow removal, per item: the PSNR gain (dB) of an oracle that restores
+    exactly the pixels whose composed snow layer exceeds each threshold (grey levels, the most
+    over the channels) and leaves the rest as they are, and the share of the input's squared
+    error that lies in pixels at most 10 levels off (the masks' faint haze and sensor noise,
+    which no detector can tell from the scene)."""
+    from .groundtruth import psnr  # noqa: PLC0415
+
+    rows = []
+    for it in items:
+        inp = it.snowy[len(it.snowy) // 2]
+        diff = inp.astype(np.float64) - it.clean
+        layer = np.abs(diff).max(axis=-1)
+        row = {"source": it.source, "index": it.index}
+        for t in thresholds:
+            out = np.where((layer > t)[..., None], it.clean, inp)
+            row[f"gain_over_{t}"] = psnr(out, it.clean) - psnr(inp, it.clean)
+        se = (diff ** 2).sum(axis=-1)
+        row["error_share_at_most_10"] = float(se[layer <= 10].sum() / max(se.sum(), 1e-12))
+        rows.append(row)
+    return rows
+
+
 def model_enhancer(model, device: str = "cpu"):
     """``(T, h, w, 3)`` uint8 → ``(h, w, 3)`` uint8 with a BVI-Mamba (untiled; the items are small)."""
     import torch  # noqa: PLC0415
