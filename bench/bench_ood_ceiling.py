@@ -8,7 +8,7 @@ and sensor noise). With ``--model`` also that model's gain, beside the ceiling.
 
 Needs the demo's frame and mask stores (``make``) and ``../shared/data/subvo``.
 
-    PYTHONPATH=src python bench/bench_ood_ceiling.py [--config config/pretrain.yaml] [--model results/pretrain/model.pt]
+    .venv/bin/python bench/bench_ood_ceiling.py [--config config/pretrain.yaml] [--model results/pretrain/model.pt]
 """
 
 from __future__ import annotations
