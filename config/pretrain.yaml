@@ -31,6 +31,32 @@
 # input, not more steps: give alpha_head the temporal residual (centre minus the per-pixel
 # min/median of the window, the statistic the masks come from; it separates snow at AUC
 # 0.98-0.999 on the renders), then rerun this.
+# That 2400-step model on the out-of-domain test's own set (tests/metrics/test_ood.py: held-out
+# SUBVO in five waters under resources/weights/ood_snow.npz, heavier snow than hover_a's) gains
+# +2.80 dB mean, +0.70 dB worst, colour shift 1.21: it passed that test as it was. With the same
+# snow at a quarter strength it is -1.50 dB on one item (mean +0.58), so the test now also
+# checks light snow. Light snow is what the recipe validates on: bench/bench_ood_ceiling.py says
+# a perfect remover of every pixel over 10 levels gains only +2.81 dB mean there (+1.96 over 30
+# levels), with 58 % of the input's error in pixels at most 10 levels off, the masks' haze.
+# Tried on 2026-12-15 (stop 22), all from scratch, 1 thread each, batch 4, crop 96:
+#   model {snow_cues: true} (models/cues: the centre's white top-hat and its brightness over the
+#   neighbours, fed to the alpha), loss {alpha: 1, alpha_pos_weight: 10, restore: 1} with
+#   restore_on snow / all, 400 steps: the alpha still at its prior (the region over 10 levels is
+#   the haze, which no cue finds: the top-hat's AUC against it 0.48-0.70); validation 35.53 / 35.13 dB.
+#   + alpha_threshold 24 (the alpha learns the flakes), restore_on all: at 400 steps the
+#   restoration is the identity (its error on the flakes 39.8 levels, the input's 39.7).
+#   + restore_on both, alpha_pos_weight 20 (the recipe below with steps 1600, val_every 400,
+#   checkpoint_every 200, model {snow_cues: true}, loss {kind: harmless, alpha: 1,
+#   alpha_pos_weight: 20, alpha_threshold: 24, restore: 1, restore_on: both}): the alpha ranks
+#   the flakes better (AUC over 24 levels 0.84 at step 400 vs 0.77 for the 2400-step model), and
+#   validation 35.44, 35.66 dB at 400, 800 (the old run: 35.26, 35.46) - RESULT_1600
+#   Gating the alpha further by the cues alone (no change where the top-hat is under 6-12
+#   levels) does not remove the harm on light snow (-1.48 instead of -1.50 dB for the 2400-step
+#   model): the harm is on the flakes and textures the cues do flag, where the restoration is
+#   worse than a faint flake (its colour is off by 2-4 levels). What should come next: more
+#   and heavier snow in training (hover_a has 0.3 % of pixels over 30 levels, ood_snow 3.5 %; a
+#   random gain on M_t), more steps (a GPU), and a restoration whose colour cannot drift (e.g. a
+#   predicted snow layer subtracted, clamped to darken only).
 # Check what ships: `python -m marinesnow.train.pretrain --check --out results/pretrain-check`.
 seed: 2024
 pretrain:
