@@ -49,7 +49,11 @@
 #   checkpoint_every 200, model {snow_cues: true}, loss {kind: harmless, alpha: 1,
 #   alpha_pos_weight: 20, alpha_threshold: 24, restore: 1, restore_on: both}): the alpha ranks
 #   the flakes better (AUC over 24 levels 0.84 at step 400 vs 0.77 for the 2400-step model), and
-#   validation 35.44, 35.66 dB at 400, 800 (the old run: 35.26, 35.46) - RESULT_1600
+#   validation 35.44, 35.66, 36.12, 36.04 dB at 400..1600 (the old run: 35.26, 35.46, 35.78,
+#   35.99); 53 min. At step 1600 it is the safest model yet, not yet harmless: the recipe's 18
+#   items +0.59 dB mean, -0.12 worst, colour shift 0.08; the test's set +1.12 mean, +0.06 worst,
+#   shift 0.28; at a quarter strength +0.18 mean, -0.25 worst (the test allows -0.05), shift 0.06.
+#   Not shipped (the 2400-step model's were -1.50 worst and shifts of ~1).
 #   Gating the alpha further by the cues alone (no change where the top-hat is under 6-12
 #   levels) does not remove the harm on light snow (-1.48 instead of -1.50 dB for the 2400-step
 #   model): the harm is on the flakes and textures the cues do flag, where the restoration is
