@@ -54,6 +54,9 @@
 #   items +0.59 dB mean, -0.12 worst, colour shift 0.08; the test's set +1.12 mean, +0.06 worst,
 #   shift 0.28; at a quarter strength +0.18 mean, -0.25 worst (the test allows -0.05), shift 0.06.
 #   Not shipped (the 2400-step model's were -1.50 worst and shifts of ~1).
+#   Resumed to step 2400 (validation 36.43, 36.53 dB at 2000, 2400): more gain and more harm -
+#   recipe items +1.09 mean, -1.14 worst (real SUBVO), shift 0.18; test set +2.73 / +0.94 /
+#   1.09; quarter strength +1.40 mean, -2.63 worst, shift 0.29. Steps alone do not make it safe.
 #   Gating the alpha further by the cues alone (no change where the top-hat is under 6-12
 #   levels) does not remove the harm on light snow (-1.48 instead of -1.50 dB for the 2400-step
 #   model): the harm is on the flakes and textures the cues do flag, where the restoration is
