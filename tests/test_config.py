@@ -105,3 +105,18 @@ def test_a_bad_section_value_names_the_key():
         TrainConfig.from_config({"train": {"lr": 0}}, where="cfg.yaml")
     with pytest.raises(UserError, match=r"key 'masks': unknown key\(s\) 'modee'"):
         MaskSettings.from_config({"modee": "signed"})
+
+
+def test_heavier_snow_is_part_of_a_runs_identity_and_the_default_keeps_old_fingerprints():
+    import hashlib
+    import json
+
+    base = TrainConfig()
+    # the fingerprint as it was computed before dataset.augment.snow existed
+    ident = {k: base.to_dict()[k] for k in TrainConfig.IDENTITY if k != "snow"}
+    old = hashlib.sha256(json.dumps({"train": ident, "data": "x"}, sort_keys=True).encode()).hexdigest()[:16]
+    assert base.fingerprint("x") == old == TrainConfig.from_dict({"snow": {"gain": [1, 1]}}).fingerprint("x")
+    heavy = TrainConfig.from_dict({"snow": {"layers": 2}})
+    assert heavy.snow == {"gain": [1.0, 1.0], "layers": 2, "floor": 8}
+    assert heavy.fingerprint("x") != old
+    assert TrainConfig.from_dict({"snow": {"gain": [1, 2]}}).fingerprint("x") not in (old, heavy.fingerprint("x"))

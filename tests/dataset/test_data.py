@@ -138,3 +138,69 @@ def test_from_summary_and_loader(world):
         ds[len(ds)]
     with pytest.raises(ValueError, match="odd"):
         make(world, frames=4)
+
+
+def _snow_sums(mask_seq, t, window, gain):
+    """Every layer the heavier-snow augmentation may give at mask frame ``t`` (slow and obvious:
+    flip the whole mask, then crop): ``{(layers, shift1, shift2): rint(gain * sum)}``."""
+    cx, cy, cw, ch = window
+    L = mask_seq.shape[0]
+    rot = mask_seq[:, ::-1, ::-1].astype(np.float64)  # rotated by 180 degrees
+    mir = mask_seq[:, :, ::-1].astype(np.float64)  # mirrored left-right
+
+    def crop(a, k):
+        return a[k, cy:cy + ch, cx:cx + cw]
+
+    def flakes(a):  # the pixels over 8 levels in some channel
+        return a * np.array([[[max(abs(v) for v in px) > 8] for px in row] for row in a])
+
+    out = {(1, 0, 0): crop(mask_seq.astype(np.float64), t)}
+    for s1 in range(1, L):
+        out[(2, s1, 0)] = out[(1, 0, 0)] + flakes(crop(rot, (t + s1) % L))
+        for s2 in range(1, L):
+            out[(3, s1, s2)] = out[(2, s1, 0)] + flakes(crop(mir, (t + s2) % L))
+    return {k: np.rint(_gained(v, gain)).astype(np.int16) for k, v in out.items()}
+
+
+def _gained(v, gain, floor=8.0):
+    mag = np.abs(v)
+    return np.sign(v) * np.where(mag <= floor, mag, floor + gain * (mag - floor))
+
+
+def test_heavier_snow_is_a_gain_times_a_sum_of_real_mask_layers(world):
+    _, clean, masks = world
+    rs = rows(world, "train")
+    plain = make(world, split="train", frames=3, crop=24, seed=4)
+    same = make(world, split="train", frames=3, crop=24, seed=4, snow={"gain": [1.0, 1.0], "layers": 1})
+    heavy = make(world, split="train", frames=3, crop=24, seed=4, snow={"gain": [1.5, 1.5], "layers": 3})
+    gained = make(world, split="train", frames=3, crop=24, seed=4, snow={"gain": [0.5, 2.0], "layers": 1})
+    counts = set()
+    for i in range(0, len(plain), 4):
+        r = rs[i]
+        assert all(np.array_equal(a, b) for a, b in zip(plain.frames_of(i), same.frames_of(i)))  # the default
+        snowy, target = heavy.frames_of(i)
+        assert np.array_equal(target, plain.frames_of(i)[1]) and heavy.window(i) == plain.window(i)
+        t16 = target.astype(np.int16)
+        got = snowy[1].astype(np.int16) - t16  # the sum clipped to [0, 255] as composition clips
+        cands = _snow_sums(masks[r["mask"]], r["mask_frame"], heavy.window(i), 1.5)
+        hits = [k for k, v in cands.items() if np.array_equal(got, np.clip(v, -t16, 255 - t16))]
+        assert hits, f"item {i}: the heavier snow is no sum of mask layers"
+        counts.add(hits[0][0])
+        # the gain alone: snowy - clean = rint(M's part over 8 levels times g) for one g in [0.5, 2]
+        s2, t2 = gained.frames_of(i)
+        m = masks[r["mask"]][r["mask_frame"]][gained.window(i)[1]:][:24, gained.window(i)[0]:][:, :24].astype(np.float64)
+        d = s2[1].astype(np.int16) - t2.astype(np.int16)
+        inside = (s2[1] > 0) & (s2[1] < 255)  # where the sum did not clip
+        low = (np.abs(m) <= 8) & inside
+        assert np.array_equal(d[low], m[low]) and inside.mean() > 0.8  # the noise floor is kept as it is
+        nz = (np.abs(m) > 8) & inside
+        # every pixel bounds g: |d - sign(m) (8 + g (|m| - 8))| <= 1/2; one g must satisfy them all
+        x, y = np.abs(m[nz]) - 8, np.sign(m[nz]) * d[nz] - 8
+        lo, hi = np.max((y - 0.5) / x), np.min((y + 0.5) / x)
+        assert lo <= hi + 1e-6 and lo <= 2.0 + 1e-6 and hi >= 0.5 - 1e-6, f"item {i}: no gain gives this layer"
+    assert counts == {1, 2, 3}
+    test = make(world, split="test", frames=3, snow={"gain": [2.0, 2.0], "layers": 3})
+    ref = make(world, split="test", frames=3)
+    assert all(np.array_equal(a, b) for a, b in zip(test.frames_of(5), ref.frames_of(5)))  # training items only
+    with pytest.raises(ValueError, match="snow"):
+        make(world, split="train", snow={"gain": [2.0, 1.0], "layers": 1})

@@ -201,3 +201,44 @@ def test_the_snow_cues_reach_the_alpha():
     assert (a1 - a0)[0, 0, 6:9, 6:9].abs().min() > 0
     with pytest.raises(UserError, match="gated"):
         model_config("tiny", {"head": "image", "snow_cues": True}, where="x")
+
+
+def test_darken_only_gate_never_brightens_and_otherwise_equals_the_gated_head():
+    base, dark = _deforming(micro()).eval(), micro(darken_only=True).eval()
+    x = torch.rand(2, 5, 3, 13, 29) * 2 - 1
+    with torch.no_grad():
+        base.alpha_head[-1].bias.fill_(2.0)  # an open gate
+        base.unet.conv_out.weight.normal_(0, 0.3)  # a restoration that brightens and darkens
+        dark.load_state_dict(base.state_dict())  # the same weights: only the gate's rule differs
+        yb, _, restored = base(x, return_restored=True)
+        yd, _, restored_d = dark(x, return_restored=True)
+    centre = x[:, 2]
+    assert torch.equal(restored, restored_d)
+    assert (yd <= centre + 1e-6).all()
+    darker = restored < centre
+    assert darker.any() and (~darker).any()
+    assert torch.allclose(yd[darker], yb[darker], atol=1e-6) and torch.allclose(yd[~darker], centre[~darker], atol=1e-6)
+    with pytest.raises(UserError, match="gated"):
+        model_config("tiny", {"head": "image", "darken_only": True}, where="x")
+
+
+def test_alpha_floor_passes_the_input_through_where_the_gate_is_unsure():
+    base = _deforming(micro()).eval()
+    floored = micro(alpha_floor=0.5).eval()
+    x = torch.rand(2, 5, 3, 13, 29) * 2 - 1
+    with torch.no_grad():
+        base.alpha_head[-1].bias.zero_()
+        base.alpha_head[-1].weight.normal_(0, 0.5)  # a gate that is unsure in places and sure in others
+        floored.load_state_dict(base.state_dict())
+        yb, logit, restored = base(x, return_restored=True)
+        yf, logit_f, _ = floored(x, return_restored=True)
+    g = torch.sigmoid(logit)
+    centre = x[:, 2]
+    assert torch.equal(logit, logit_f)  # the loss sees the raw alpha
+    low, high = (g <= 0.5).expand_as(centre), (g > 0.5).expand_as(centre)
+    assert low.any() and high.any()
+    assert torch.equal(yf[low], centre[low])
+    want = centre + ((g - 0.5) / 0.5) * (restored - centre)
+    assert torch.allclose(yf[high], want[high], atol=1e-6)
+    with pytest.raises(UserError, match="alpha_floor"):
+        model_config("tiny", {"alpha_floor": 1.0}, where="x")

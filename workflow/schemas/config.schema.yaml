@@ -547,6 +547,28 @@ properties:
               white_balance: {type: number, minimum: 0, maximum: 1, default: 0.25, description: "per-channel gain drawn in [1 - w, 1 + w]"}
               gamma: {type: number, minimum: 0, maximum: 1, default: 0.3, description: "gamma drawn log-uniformly in [1 / (1 + g), 1 + g]"}
               offset: {type: number, minimum: 0, maximum: 64, default: 12, description: "per-channel offset in grey levels drawn in [-o, o] (haze, black level)"}
+          snow:
+            type: object
+            default: {}
+            additionalProperties: false
+            description: >
+              heavier and denser snow than the masks hold (training items only): each item's layer
+              is the sum of 1 to `layers` snow layers (the drawn mask, then the same mask rotated by
+              180 degrees or mirrored, at other random frames, their pixels over `floor` levels), its contrast above `floor` levels times a
+              gain drawn in `gain`. Real
+              footage ranges from a few flakes to blizzards; one hover clip's masks are the light
+              end (0.3 % of pixels over 30 levels), and a model that has seen only light snow gains
+              little on heavy snow
+            properties:
+              gain:
+                type: array
+                items: {type: number, minimum: 0, maximum: 8}
+                minItems: 2
+                maxItems: 2
+                default: [1.0, 1.0]
+                description: "[low, high]: the snow layer's gain, drawn uniformly per item"
+              layers: {type: integer, minimum: 1, maximum: 3, default: 1, description: "at most this many snow layers per item (drawn uniformly in 1..layers)"}
+              floor: {type: number, minimum: 0, maximum: 64, default: 8, description: "grey levels of the layer that the gain leaves alone (the masks' sensor noise); the gain scales the contrast above it"}
       test_crop:
         type: [integer, "null"]
         minimum: 8

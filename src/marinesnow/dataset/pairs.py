@@ -43,7 +43,8 @@ class PairDataset(torch.utils.data.Dataset):
 
     def __init__(self, pairs, sequences, clean: Mapping[str, np.ndarray], masks: Mapping[str, np.ndarray], *,
                  split: str = "train", frames: int = 5, crop: int | None = None, hflip: bool = False,
-                 vflip: bool = False, train: bool | None = None, seed: int = 0, colour: dict | None = None):
+                 vflip: bool = False, train: bool | None = None, seed: int = 0, colour: dict | None = None,
+                 snow: dict | None = None):
         if frames < 1 or frames % 2 == 0:
             raise ValueError(f"frames must be odd and >= 1, got {frames}")
         pairs = pq.read_table(pairs) if isinstance(pairs, (str, Path)) else pairs
@@ -64,6 +65,14 @@ class PairDataset(torch.utils.data.Dataset):
         self.train = (split == "train") if train is None else train
         self.hflip, self.vflip = hflip and self.train, vflip and self.train
         self.colour = colour if (colour and colour.get("enabled", True) and self.train) else None
+        # heavier snow (dataset.augment.snow), training items only; the default is the masks as they are
+        gain = tuple(float(g) for g in (snow or {}).get("gain", (1.0, 1.0)))
+        layers = int((snow or {}).get("layers", 1))
+        floor = float((snow or {}).get("floor", 8.0))
+        if len(gain) != 2 or not 0 <= gain[0] <= gain[1] or layers < 1 or floor < 0:
+            raise ValueError(f"snow needs gain [low, high] with 0 <= low <= high, layers >= 1 and floor >= 0, "
+                             f"got {snow!r}")
+        self.snow = (gain, layers, floor) if self.train and (gain != (1.0, 1.0) or layers > 1) else None
         self.seed, self.epoch = seed, 0
         self._store_paths = None
 
@@ -134,11 +143,42 @@ class PairDataset(torch.utils.data.Dataset):
         mts = mask_frame_index(js, q["mask_start"], q["mask_length"], q["continuation"])
         lut = colour_lut(self._rng(i, 2), self.colour) if self.colour else None
         snowy = np.empty((len(js), ch, cw, 3), np.uint8)
+        layer = self._snow_layer(i, mask, mts, cx, cy, cw, ch) if self.snow else None
         for k, (jj, mt) in enumerate(zip(js, mts)):
             add_snow(_recolour(clean[q["clean_start"] + jj, y0:y0 + ch, x0:x0 + cw], lut),
-                     mask[mt, cy:cy + ch, cx:cx + cw], out=snowy[k])
+                     mask[mt, cy:cy + ch, cx:cx + cw] if layer is None else layer[k], out=snowy[k])
         target = np.array(_recolour(clean[q["clean_start"] + j, y0:y0 + ch, x0:x0 + cw], lut))
         return snowy, target
+
+    def _snow_layer(self, i: int, mask: np.ndarray, mts: np.ndarray, cx: int, cy: int, cw: int, ch: int) -> np.ndarray:
+        """Item ``i``'s heavier snow, ``(T, ch, cw, 3)`` int16.
+
+        ``S`` is the sum of 1 to ``layers`` layers: layer 0 is the drawn mask's crop at frames
+        ``mts``; layer 1 the same mask rotated by 180°, layer 2 mirrored left-right, each at
+        frames shifted by a random offset (modulo the mask's length), cropped at the same window
+        and kept only where it exceeds ``floor`` levels in some channel (its flakes: summed
+        noise would be heavier noise). Each is a real snow sample of its own, and the sum is
+        denser snow over the same scene. Then the contrast above ``floor`` is scaled by
+        ``gain``: ``rint(sign(S) · (min(|S|, floor) + gain · max(|S| − floor, 0)))``, so the
+        masks' few levels of sensor noise stay as they are (a plain gain of 3 puts 44 % of a
+        hover mask's pixels over 10 levels)."""
+        (g0, g1), most, floor = self.snow
+        rng = self._rng(i, 3)
+        n, gain = int(rng.integers(1, most + 1)), float(rng.uniform(g0, g1))
+        L, h, w = mask.shape[0], mask.shape[1], mask.shape[2]
+        acc = mask[mts, cy:cy + ch, cx:cx + cw].astype(np.float32)
+        for k in range(1, n):
+            t = (mts + int(rng.integers(1, L))) % L if L > 1 else mts
+            if k == 1:  # rotated by 180 degrees: the flipped mask's window is the mirrored window
+                extra = mask[t, h - cy - ch:h - cy, w - cx - cw:w - cx][:, ::-1, ::-1]
+            else:  # mirrored left-right
+                extra = mask[t, cy:cy + ch, w - cx - cw:w - cx][:, :, ::-1]
+            # its flakes only (three whole hover layers put 21 % of the pixels over 10 levels; flakes only, 6 %)
+            acc += extra * (np.abs(extra).max(axis=-1, keepdims=True) > floor)
+        mag = np.abs(acc)
+        above = np.maximum(mag - np.float32(floor), 0)
+        acc = np.sign(acc) * (mag - above + np.float32(gain) * above)
+        return np.clip(np.rint(acc), -32768, 32767).astype(np.int16)
 
     def __getitem__(self, i: int) -> tuple[torch.Tensor, torch.Tensor]:
         if not 0 <= i < len(self):

@@ -68,7 +68,9 @@ class BVIMamba(nn.Module):
     ``front = centre + alignment front end``; ``out = front + U-Net(front)`` (with
     ``cfg.residual``; the public code returns ``U-Net(front)`` alone). With ``cfg.head ==
     "gated"`` a small head predicts the snow alpha ``g = σ(alpha_head(features, front, centre))``
-    and ``out = centre + g · (out − centre)``: the centre input passes through wherever ``g`` is 0.
+    and ``out = centre + g · (out − centre)``: the centre input passes through wherever ``g`` is 0
+    (with ``cfg.darken_only``, ``out − centre`` clamped at 0: the gate only darkens; with
+    ``cfg.alpha_floor``, ``g`` below the floor is 0 and the rest rescaled to [0, 1]).
 
     The input is padded (edge replication) to a multiple of ``cfg.multiple`` inside and the
     output cropped back, so any size works and nothing about it is fixed at construction.
@@ -124,7 +126,14 @@ class BVIMamba(nn.Module):
             if self.config.snow_cues:
                 parts.append(snow_cues(window))
             logit = self.alpha_head(torch.cat(parts, dim=1))
-            out = centre + torch.sigmoid(logit) * (out - centre)
+            change = out - centre
+            if self.config.darken_only:
+                change = change.clamp_max(0.0)
+            g = torch.sigmoid(logit)
+            if self.config.alpha_floor:
+                f = self.config.alpha_floor
+                g = ((g - f) / (1.0 - f)).clamp_min(0.0)
+            out = centre + g * change
             logit = logit[..., :H, :W]
         out = out[..., :H, :W]
         if return_restored:

@@ -28,7 +28,14 @@ class ModelConfig:
     logit of ``g``, near 0 so the untrained model is close to the identity). ``snow_cues``:
     the alpha also sees two fixed maps of where snow is likely (:mod:`marinesnow.models.cues`:
     the centre frame's white top-hat and its brightness over the neighbours), so that it can
-    find the flakes before the network's features have learned to.
+    find the flakes before the network's features have learned to. ``darken_only`` (gated head):
+    the gate may only darken, ``out = centre + g · min(restored − centre, 0)``: snow is light
+    added to the scene (``M_t`` is bright), so a restoration that is brighter than the input is
+    wrong wherever it is, and half of what a restoration gets wrong off the snow (noise, a colour
+    bias) cannot reach the output. ``alpha_floor`` (gated head): the gate acts only where the
+    model is sure, ``g' = clamp((g − floor) / (1 − floor), 0, 1)``: below the floor the input
+    passes through exactly (a gate that leaks a few per cent everywhere, or opens halfway on a
+    bright texture, is the harm that remains once the restoration is the identity off the snow).
     """
 
     frames: int = 5
@@ -50,6 +57,8 @@ class ModelConfig:
     head: str = "image"  # old model files (without the key) are image-head models
     alpha_bias: float = -4.0
     snow_cues: bool = False  # model files from before the key have none
+    darken_only: bool = False  # likewise
+    alpha_floor: float = 0.0
 
     def __post_init__(self):
         object.__setattr__(self, "depths", tuple(int(d) for d in self.depths))
@@ -66,6 +75,12 @@ class ModelConfig:
             problems.append(f"head must be one of {', '.join(HEADS)}, got {self.head!r}")
         if self.snow_cues and self.head != "gated":
             problems.append("snow_cues needs the gated head")
+        if self.darken_only and self.head != "gated":
+            problems.append("darken_only needs the gated head")
+        if not 0.0 <= self.alpha_floor < 1.0:
+            problems.append(f"alpha_floor must be in [0, 1), got {self.alpha_floor}")
+        elif self.alpha_floor and self.head != "gated":
+            problems.append("alpha_floor needs the gated head")
         if self.num_feat % self.deformable_groups:
             problems.append(f"deformable_groups {self.deformable_groups} must divide num_feat {self.num_feat}")
         if problems:

@@ -20,6 +20,7 @@ _TRAIN = defaults_of(sub_schema("train"))
 _AUGMENT = defaults_of(sub_schema("dataset", "augment"))
 _LOSS = defaults_of(sub_schema("train", "loss"))
 _COLOUR = defaults_of(sub_schema("dataset", "augment", "colour"))
+_SNOW = defaults_of(sub_schema("dataset", "augment", "snow"))
 _SEED = sub_schema("seed")["default"]
 
 
@@ -28,8 +29,9 @@ class TrainConfig:
     """What one training run computes and how (see the schema for each key).
 
     ``patch``, ``hflip`` and ``vflip`` are ``dataset.augment``'s ``crop``, ``hflip`` and
-    ``vflip`` (and ``colour`` its ``colour``); ``val_patch`` is ``train.val_patch`` or else ``dataset.test_crop``; ``seed`` is
-    ``train.seed`` or else the top-level ``seed``.
+    ``vflip`` (and ``colour`` and ``snow`` its ``colour`` and ``snow``); ``val_patch`` is
+    ``train.val_patch`` or else ``dataset.test_crop``; ``seed`` is ``train.seed`` or else the
+    top-level ``seed``.
     """
 
     preset: str = _TRAIN["preset"]
@@ -37,6 +39,7 @@ class TrainConfig:
     init: str | None = _TRAIN["init"]
     loss: dict = field(default_factory=lambda: dict(_LOSS))
     colour: dict = field(default_factory=lambda: dict(_COLOUR))
+    snow: dict = field(default_factory=lambda: {**_SNOW, "gain": list(_SNOW["gain"])})
     steps: int | None = _TRAIN["steps"]
     epochs: int | None = _TRAIN["epochs"]
     batch_size: int = _TRAIN["batch_size"]
@@ -59,7 +62,7 @@ class TrainConfig:
     scan_backend: str = _TRAIN["scan_backend"]
 
     #: keys that change what a run computes; a checkpoint resumes only a run with the same ones
-    IDENTITY = ("preset", "model", "init", "loss", "colour", "batch_size", "lr", "betas", "patch", "hflip", "vflip",
+    IDENTITY = ("preset", "model", "init", "loss", "colour", "snow", "batch_size", "lr", "betas", "patch", "hflip", "vflip",
                 "seed", "gpus", "amp")
 
     #: keys of the config's train section that are for the workflow manager, not the loop
@@ -76,6 +79,7 @@ class TrainConfig:
         d = {k: v for k, v in train.items() if k not in cls.RESOURCE_KEYS}
         aug = dataset["augment"]
         d.update(patch=aug["crop"], hflip=aug["hflip"], vflip=aug["vflip"], colour=aug["colour"],
+                 snow=aug["snow"],
                  val_patch=train["val_patch"] or dataset["test_crop"],
                  seed=seed if train["seed"] is None else train["seed"])
         d.update(overrides)
@@ -96,6 +100,9 @@ class TrainConfig:
             d["loss"] = {**_LOSS, **d["loss"]}
         if "colour" in d:
             d["colour"] = {**_COLOUR, **d["colour"]}
+        if "snow" in d:
+            d["snow"] = {**_SNOW, **d["snow"]}
+            d["snow"]["gain"] = [float(g) for g in d["snow"]["gain"]]
         if d.get("steps") is not None:
             d["epochs"] = None
         cfg = cls(**d)
@@ -111,5 +118,7 @@ class TrainConfig:
 
     def fingerprint(self, data_id: str = "") -> str:
         ident = {k: self.to_dict()[k] for k in self.IDENTITY}
+        if ident["snow"] == {**_SNOW, "gain": [float(g) for g in _SNOW["gain"]]}:
+            del ident["snow"]  # the default: runs from before the key keep their fingerprint
         text = json.dumps({"train": ident, "data": data_id}, sort_keys=True)
         return hashlib.sha256(text.encode()).hexdigest()[:16]
