@@ -102,3 +102,39 @@ def test_check_refuses_what_it_cannot_compare(trained, tmp_path):
         pretrain.check(tmp_path / "f", None, root=root, meta=tmp_path / "old.json")
     with pytest.raises(UserError, match="no validation log"):
         pretrain.check(tmp_path / "c", None, root=root, meta=tmp_path / "missing.json")
+
+
+def test_average_from_makes_the_model_the_mean_of_the_runs_checkpoints(tmp_path):
+    import copy
+
+    import torch
+
+    from marinesnow.models.checkpoint import checkpoints, load_model
+
+    _sources(tmp_path)
+    recipe = copy.deepcopy(RECIPE)
+    recipe["pretrain"]["average_from"] = 2
+    recipe["train"].update(steps=6, keep_checkpoints=0)
+    (tmp_path / "recipe.yaml").write_text(yaml.safe_dump(recipe))
+    info = pretrain.run(tmp_path / "recipe.yaml", tmp_path / "out", root=tmp_path)
+    assert info["averaged_steps"] == [2, 4, 6]
+    ck = dict(checkpoints(tmp_path / "out" / "checkpoints"))
+    states = [load_model(ck[s]).state_dict() for s in (2, 4, 6)]
+    got = load_model(tmp_path / "out" / "model.pt").state_dict()
+    last = load_model(tmp_path / "out" / "model_last.pt").state_dict()
+    moved = 0
+    for k, v in got.items():  # the obvious mean, key by key
+        if v.is_floating_point():
+            want = (states[0][k].double() + states[1][k].double() + states[2][k].double()) / 3
+            assert torch.allclose(v.double(), want, atol=1e-6), k
+            moved += not torch.equal(states[0][k], states[2][k])
+        assert torch.equal(last[k], states[2][k])  # the last step's own weights are kept beside it
+    assert moved > 0  # the checkpoints differ, so the mean is not any one of them
+    # the scores in the JSON are the average's
+    assert info["validation"]["averaged_val_psnr"] == pytest.approx(
+        np.mean([r["output_psnr"] for r in info["out_of_domain_items"]]))
+    # a run that pruned the checkpoints it would average says so in one line
+    recipe["train"].update(keep_checkpoints=1)
+    (tmp_path / "recipe2.yaml").write_text(yaml.safe_dump(recipe))
+    with pytest.raises(UserError, match="average_from"):
+        pretrain.run(tmp_path / "recipe2.yaml", tmp_path / "out2", root=tmp_path)

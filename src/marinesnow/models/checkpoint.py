@@ -111,3 +111,26 @@ def prune_checkpoints(folder: str | os.PathLike, keep: int) -> None:
     if keep > 0:
         for _, p in checkpoints(folder)[:-keep]:
             p.unlink(missing_ok=True)
+
+
+def average_models(paths: list[str | os.PathLike]) -> BVIMamba:
+    """The equal-weight average of the weights in ``paths`` (model files or checkpoints of one
+    architecture): stochastic weight averaging over a run's checkpoints (Izmailov et al. 2018,
+    ``torch.optim.swa_utils``' rule). Integer buffers are the last file's.
+
+    A run at a high learning rate wanders: the tiny preset's out-of-domain worst item swung
+    between +0.00 and −11 dB from one checkpoint 200 steps to the next (config/pretrain.yaml);
+    the average of its checkpoints sits in the middle of that wandering and swings far less.
+    """
+    if not paths:
+        raise ValueError("no model files to average")
+    models = [load_model(p) for p in paths]
+    configs = {m.config for m in models}
+    if len(configs) > 1:
+        raise UserError(paths[0], f"cannot be averaged with models of other architectures ({len(configs)} configs)")
+    avg = models[-1]
+    states = [m.state_dict() for m in models]
+    merged = {k: (torch.stack([s[k] for s in states]).mean(dim=0) if v.is_floating_point() else v)
+              for k, v in states[-1].items()}
+    avg.load_state_dict(merged)
+    return avg

@@ -31,7 +31,7 @@ from ..dataset.pairs import PairDataset
 from ..dataset.store import open_store
 from ..errors import UserError
 from ..metrics.ood import PALETTES, model_enhancer, ood_items, repalette, score_items, summarize
-from ..models.checkpoint import load_model
+from ..models.checkpoint import average_models, checkpoints, load_model, model_meta, save_model
 from ..models.presets import model_config
 from ..models.weights import WEIGHTS_DIR, sha256_of
 from ..outputs import write_json
@@ -136,6 +136,7 @@ def run(config: str | Path, out: str | Path, ship: bool = False, root: str | Pat
     train_ds, val, manifest_hash, data_hash = _datasets(doc, root, cfg)
     summary = train(train_ds, ItemDataset(val), out, cfg, value_range=(0.0, 1.0), resume="auto",
                     data_id=manifest_hash)
+    averaged = _average(doc, out, cfg, summary["steps"])
     model = load_model(out / "model.pt")
     rows = score_items(model_enhancer(model), val)
     ood = summarize(rows)
@@ -146,6 +147,9 @@ def run(config: str | Path, out: str | Path, ship: bool = False, root: str | Pat
             "train_seconds": summary["train_seconds"], "device": summary["device"],
             "validation": {k: summary.get(k) for k in ("val_psnr", "val_ssim", "input_psnr", "input_ssim")},
             "out_of_domain": ood, "out_of_domain_items": rows, "command": command}
+    if averaged:
+        info["averaged_steps"] = averaged
+        info["validation"]["averaged_val_psnr"] = float(np.mean([r["output_psnr"] for r in rows]))
     info["validation_log"] = validation_log(out / "log.csv")
     write_json(out / "pretrain.json", info)
     if ship:
@@ -154,6 +158,30 @@ def run(config: str | Path, out: str | Path, ship: bool = False, root: str | Pat
         shutil.copyfile(out / "model.pt", dst)
         write_json(WEIGHTS_DIR / f"{cfg.preset}.json", {"file": dst.name, "sha256": sha256_of(dst), **info})
     return info
+
+
+def _average(doc: dict, out: Path, cfg: TrainConfig, steps: int) -> list[int]:
+    """With ``pretrain.average_from: S``, ``model.pt`` becomes the average of the run's
+    checkpoints from step ``S`` on (:func:`marinesnow.models.checkpoint.average_models`; the
+    last step's own weights are kept as ``model_last.pt``); return the averaged steps."""
+    start = doc["pretrain"].get("average_from")
+    if start is None:
+        return []
+    start, every = int(start), int(cfg.checkpoint_every)
+    want = [s for s in range(start, steps + 1) if every and s % every == 0] or [steps]
+    if want[-1] != steps:
+        want.append(steps)
+    have = dict(checkpoints(out / "checkpoints"))
+    missing = [s for s in want if s not in have]
+    if missing:
+        raise UserError(out / "checkpoints", f"lacks the checkpoints of steps {missing} that pretrain.average_from "
+                                             f"{start} averages: keep them (train.keep_checkpoints >= {len(want)})")
+    last = out / "model_last.pt"
+    if not last.exists():
+        shutil.copyfile(out / "model.pt", last)
+    save_model(average_models([have[s] for s in want]), out / "model.pt",
+               meta={**model_meta(last), "averaged_steps": want})
+    return want
 
 
 def validation_log(path: str | Path) -> list[dict]:
