@@ -138,3 +138,14 @@ def test_average_from_makes_the_model_the_mean_of_the_runs_checkpoints(tmp_path)
     (tmp_path / "recipe2.yaml").write_text(yaml.safe_dump(recipe))
     with pytest.raises(UserError, match="average_from"):
         pretrain.run(tmp_path / "recipe2.yaml", tmp_path / "out2", root=tmp_path)
+
+
+def test_the_json_scores_light_snow_on_the_same_windows(trained):
+    _, info, _ = trained
+    full, light = info["out_of_domain_items"], info["out_of_domain_light_snow_items"]
+    assert info["out_of_domain_light_snow"]["strength"] == pretrain.LIGHT_SNOW
+    assert info["out_of_domain_light_snow"]["items"] == len(light) == len(full) > 0
+    for f, li in zip(full, light):
+        assert (f["source"], f["index"]) == (li["source"], li["index"])
+        assert li["input_psnr"] > f["input_psnr"]  # a quarter of the snow: closer to the clean frame
+        assert li["snow_fraction"] <= f["snow_fraction"]

@@ -85,10 +85,30 @@ def pretrain_data(doc: dict, root: Path, frames: int):
     plans = [("train", plan_sequence(rng, cm, mm, int(p["length"]), "pingpong")) for _ in range(int(p["sequences"]))]
     pairs, seqs = manifest_tables(plans)
     manifest_hash = hashlib.sha256(json.dumps([[s, repr(q)] for s, q in plans]).encode()).hexdigest()
-    val_masks = open_store(root / p["val_masks"], np.int16) if p.get("val_masks") else mask_arrays[0]
-    val = ood_items(_sources(p["val_sources"], root), np.asarray(val_masks), per_source=int(p["val_per_source"]),
+    val = ood_items(_sources(p["val_sources"], root), _val_masks(p, root, mask_arrays), per_source=int(p["val_per_source"]),
                     frames=frames, seed=int(p.get("seed", 0)) + 1)
     return (pairs, seqs, clean, masks), val, manifest_hash
+
+
+def _val_masks(p: dict, root: Path, mask_arrays=None, strength: float = 1.0) -> np.ndarray:
+    masks = open_store(root / p["val_masks"], np.int16) if p.get("val_masks") else \
+        (mask_arrays[0] if mask_arrays is not None else open_store(root / p["masks"][0], np.int16))
+    masks = np.asarray(masks)
+    return masks if strength == 1.0 else np.rint(masks * strength).astype(np.int16)
+
+
+#: the validation items' snow attenuated to light snow: what gains on full-strength snow can harm
+#: light snow (a run at +0.60 dB mean, -0.005 dB worst on the recipe's items was -1.8 dB on one of
+#: them at a quarter of the snow), so the recipe's JSON scores both
+LIGHT_SNOW = 0.25
+
+
+def light_snow_items(doc: dict, root: Path, frames: int) -> list:
+    """The recipe's validation items with their snow at :data:`LIGHT_SNOW` strength (the same
+    windows and the same clean frames)."""
+    p = doc["pretrain"]
+    return ood_items(_sources(p["val_sources"], root), _val_masks(p, root, strength=LIGHT_SNOW),
+                     per_source=int(p["val_per_source"]), frames=frames, seed=int(p.get("seed", 0)) + 1)
 
 
 class ItemDataset(torch.utils.data.Dataset):
@@ -140,13 +160,16 @@ def run(config: str | Path, out: str | Path, ship: bool = False, root: str | Pat
     model = load_model(out / "model.pt")
     rows = score_items(model_enhancer(model), val)
     ood = summarize(rows)
+    light_rows = score_items(model_enhancer(model), light_snow_items(doc, root, model.num_frames))
     command = f"PYTHONPATH=src python -m marinesnow.train.pretrain --config {config} --out {out}" + \
         (" --ship" if ship else "")
     info = {"preset": cfg.preset, "model_config": summary["model_config"], "train_config": cfg.to_dict(),
             "recipe": doc, "manifest_sha256": manifest_hash, "data_sha256": data_hash, "steps": summary["steps"],
             "train_seconds": summary["train_seconds"], "device": summary["device"],
             "validation": {k: summary.get(k) for k in ("val_psnr", "val_ssim", "input_psnr", "input_ssim")},
-            "out_of_domain": ood, "out_of_domain_items": rows, "command": command}
+            "out_of_domain": ood, "out_of_domain_items": rows,
+            "out_of_domain_light_snow": {"strength": LIGHT_SNOW, **summarize(light_rows)},
+            "out_of_domain_light_snow_items": light_rows, "command": command}
     if averaged:
         info["averaged_steps"] = averaged
         info["validation"]["averaged_val_psnr"] = float(np.mean([r["output_psnr"] for r in rows]))
@@ -268,7 +291,7 @@ def main(argv=None) -> int:
     except UserError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    print(json.dumps(info["out_of_domain"], indent=1))
+    print(json.dumps({"out_of_domain": info["out_of_domain"], "light_snow": info["out_of_domain_light_snow"]}, indent=1))
     return 0
 
 
