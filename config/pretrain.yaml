@@ -3,7 +3,32 @@
 # Needs the demo's frame and mask stores (`make` builds them: results/store/clean/, results/masks/)
 # and the SUBVO frames beside the repository (../shared/data/subvo, read in place, never copied).
 #
-# What ships was trained with exactly this file: 300 steps, batch 2, 96x96 crops, on 2 shared CPU
+# What ships (2026-12-15, stop 23): run E of this file. The tiny preset with the snow cues, a
+# gate that only darkens (model.darken_only) and acts only over an alpha of 0.5 (alpha_floor),
+# trained on heavier and denser snow than hover_a's (dataset.augment.snow: 1-3 mask layers,
+# contrast over 8 levels times 0.25-3) for 3200 steps at lr 1e-3, batch 4, 96x96 crops; the
+# shipped model is the mean of its checkpoints at steps 1000, 1200, ..., 3200 (average_from).
+# Steps 0-1000 ran on 1 thread and 1000-3200 on 2 (resumed; ~60 min in all on 2 shared cores):
+# `--check 800` rebuilds bit for bit, a full rebuild on 1 thread is float noise away from it.
+# Why the average: the run wanders. Validation PSNR (input 35.44 dB) 35.45, 35.61, 35.47, 36.04,
+# 34.71, 35.46, 35.85, 36.12 at steps 400..3200, and out of domain (tests/metrics/test_ood.py's
+# set at full / quarter strength, worst item) step 1400 +0.13 / -4.52 dB, 1600 +0.00 / +0.00,
+# 1800 -2.48 / -11.17, 2000 -1.04 / -6.38. The average from 1000 on: the recipe's 18 items
+# +0.77 dB mean, -0.03 worst, colour shift 0.02; the same windows with a quarter of the snow
+# -0.07 mean, -0.86 worst (0.1 grey level RMS over 1.04 at 47.8 dB; subvo_blue 1); the test's
+# set +1.00 mean, +0.45 worst, shift 0.12, and at a quarter +0.03 / +0.00 / 0.01. Later starts
+# gain more on heavy snow and harm light snow (from 1400: +1.98 / -0.55 on the test's set; from
+# 2400: +2.24 / -2.82), and the recipe's own validation picks the start (from 1000: -0.03 and
+# -0.86 worst; 1400: -0.26 and -3.10; 2000: -2.22 and -9.82). Short of issue 14's +2 dB mean.
+# With darken_only alone, stop 22's run D (below) scores exactly as without it: its harm is
+# darkening, where its alpha opens on bright textures (tile grout, 10 % of real SUBVO pixels
+# over 0.5 at step 1600 of this run). Bounding the darkening by the cues at inference (out >=
+# opening, or >= the neighbours' dilation) keeps -2.2 dB (spatial) or kills the gain (temporal).
+# What next: a lower learning rate (the paper's 1e-4) or an EMA of the weights over a longer
+# run (a GPU), and a gate that sees more than 9x9 of context (its false positives are textures).
+#
+# History of the runs before (2026-12-14/15):
+# The weights shipped before these were 300 steps, batch 2, 96x96 crops, on 2 shared CPU
 # cores (31.8 min). That is far too short: the gated head stayed closed (alpha ~ sigmoid(-4)), so
 # the shipped weights return their input (no harm, no gain; resources/weights/tiny.json). The
 # setting that should meet issue 14's bars (not yet verified): steps 20000, batch_size 8, crop 256,
@@ -68,36 +93,85 @@
 seed: 2024
 pretrain:
   seed: 7
-  sequences: 96            # planned over all train sources, as the dataset stage plans
+  sequences: 96
   length: 24
   train_sources:
-    - {name: survey_a, store: results/store/clean/survey_a.npy}
-    - {name: survey_b, store: results/store/clean/survey_b.npy}
-    - {name: subvo, images: ../shared/data/subvo/images, frames: [0, 180], size: [640, 360]}
-  masks: [results/masks/hover_a/masks.npy]
-  # out of domain: never trained on (held-out SUBVO frames; the held-out render in other waters)
+  - name: survey_a
+    store: results/store/clean/survey_a.npy
+  - name: survey_b
+    store: results/store/clean/survey_b.npy
+  - name: subvo
+    images: ../shared/data/subvo/images
+    frames:
+    - 0
+    - 180
+    size:
+    - 640
+    - 360
+  masks:
+  - results/masks/hover_a/masks.npy
   val_per_source: 3
   val_sources:
-    - {name: subvo_heldout, images: ../shared/data/subvo/images, frames: [180, 220], size: [640, 360]}
-    - {name: subvo_blue, images: ../shared/data/subvo/images, frames: [180, 220], size: [640, 360], palette: blue_water}
-    - {name: render_blue, store: results/store/clean/survey_c.npy, palette: blue_water}
-    - {name: render_green, store: results/store/clean/survey_c.npy, palette: green_coastal}
-    - {name: render_reef, store: results/store/clean/survey_c.npy, palette: warm_reef}
-    - {name: render_shallow, store: results/store/clean/survey_c.npy, palette: bright_shallow}
+  - name: subvo_heldout
+    images: ../shared/data/subvo/images
+    frames:
+    - 180
+    - 220
+    size:
+    - 640
+    - 360
+  - name: subvo_blue
+    images: ../shared/data/subvo/images
+    frames:
+    - 180
+    - 220
+    size:
+    - 640
+    - 360
+    palette: blue_water
+  - name: render_blue
+    store: results/store/clean/survey_c.npy
+    palette: blue_water
+  - name: render_green
+    store: results/store/clean/survey_c.npy
+    palette: green_coastal
+  - name: render_reef
+    store: results/store/clean/survey_c.npy
+    palette: warm_reef
+  - name: render_shallow
+    store: results/store/clean/survey_c.npy
+    palette: bright_shallow
+  average_from: 1000
 train:
   preset: tiny
-  steps: 300
+  steps: 3200
   epochs: null
-  batch_size: 2
+  batch_size: 4
   lr: 0.001
-  val_every: 0
-  checkpoint_every: 25
-  keep_checkpoints: 1
+  val_every: 400
+  checkpoint_every: 200
+  keep_checkpoints: 0
   threads: 1
-  loss: {kind: harmless}
+  loss:
+    kind: harmless
+    alpha: 1.0
+    alpha_pos_weight: 20
+    alpha_threshold: 24
+    restore: 1.0
+    restore_on: both
+  model:
+    snow_cues: true
+    darken_only: true
+    alpha_floor: 0.5
 dataset:
   augment:
     crop: 96
     hflip: true
     vflip: true
-    colour: {enabled: true}
+    colour:
+      enabled: true
+    snow:
+      gain:
+      - 0.25
+      - 3.0
+      layers: 3

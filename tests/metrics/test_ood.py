@@ -94,9 +94,9 @@ def test_shipped_weights_do_no_harm_out_of_domain(ood_rows):
     assert s["mean_colour_shift"] <= 2.0, s
 
 
-@pytest.mark.xfail(reason="the shipped tiny weights (300 CPU steps) are the identity: their gate closed; a 2400-step "
-                          "run gained +2.80 dB here but harmed light snow (-1.50 dB) and 6 of the recipe's 18 "
-                          "validation items, its alpha stuck at its prior (config/pretrain.yaml says what next)",
+@pytest.mark.xfail(reason="the shipped tiny weights (the mean of a 3200-step CPU run's checkpoints from step 1000) "
+                          "gain +1.00 dB mean here (+0.45 worst) and do no harm at either strength; the later "
+                          "averages that gain +2 dB harm light snow (config/pretrain.yaml says what next)",
                    strict=False)
 def test_shipped_weights_gain_2db_out_of_domain(ood_rows):
     assert summarize([r for r in ood_rows if r["strength"] == 1.0])["mean_psnr_gain_db"] >= 2.0

@@ -13,8 +13,9 @@ from marinesnow.models.bvimamba import BVIMamba, build_model, count_parameters
 from marinesnow.models.presets import PRESETS, ModelConfig, model_config
 from marinesnow.models.ss2d import cross_merge, cross_scan
 
+# the plain gated head (the tiny preset's gate options off): tests that need them set them
 MICRO = dict(depths=[1, 1], heads=[1, 1], embed_dim=8, num_feat=8, deformable_groups=2, extract_blocks=0,
-             reconstruct_blocks=1)
+             reconstruct_blocks=1, snow_cues=False, darken_only=False, alpha_floor=0.0)
 
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")

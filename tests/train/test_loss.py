@@ -57,7 +57,10 @@ def test_gated_head_starts_near_identity_and_old_configs_keep_the_image_head():
         out, logit = m(x, return_alpha=True)
     assert logit.shape == (1, 1, 40, 56)
     assert (out - x[:, 2]).abs().max() < 0.05  # alpha ≈ σ(-4): the input passes nearly untouched
-    old = {k: v for k, v in model_config("tiny").to_dict().items() if k not in ("head", "alpha_bias")}
+    assert model_config("tiny", {"head": "image"}).snow_cues is False  # {head: image} drops the gate's options
+    # model files from before the gate had none of its keys
+    old = {k: v for k, v in model_config("tiny").to_dict().items()
+           if k not in ("head", "alpha_bias", "snow_cues", "darken_only", "alpha_floor")}
     assert model_config("tiny", {}).__class__.from_dict(old).head == "image"  # model files without the key
 
 
@@ -124,7 +127,7 @@ def test_the_alpha_can_have_its_own_threshold():
 
 def test_the_model_returns_its_restoration_before_the_gate():
     torch.manual_seed(0)
-    m = build_model("tiny").eval()
+    m = build_model(model_config("tiny", {"darken_only": False, "alpha_floor": 0.0})).eval()
     x = torch.rand(1, 5, 3, 40, 56) * 2 - 1
     with torch.no_grad():
         out, logit, restored = m(x, return_restored=True)

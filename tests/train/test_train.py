@@ -15,8 +15,9 @@ from marinesnow.train.config import TrainConfig
 from marinesnow.train.log import LOG_FIELDS, read_log
 from marinesnow.train.loop import to_model_range, train
 
+# the plain gated head (an alpha floor keeps the gate shut at first, and this overfits in 150 steps)
 MICRO = dict(depths=[1, 1], heads=[1, 1], embed_dim=8, num_feat=8, deformable_groups=2, extract_blocks=0,
-             reconstruct_blocks=1)
+             reconstruct_blocks=1, snow_cues=False, darken_only=False, alpha_floor=0.0)
 
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")

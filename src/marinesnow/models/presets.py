@@ -106,14 +106,19 @@ class ModelConfig:
         return cls(**d)
 
 
+#: the gated head's own options, as a model without a gate has them
+GATE_DEFAULTS = {"snow_cues": False, "darken_only": False, "alpha_floor": 0.0}
+
 #: The paper's configuration (BVI-Mamba's public config) and a small one for the CPU demo, both
 #: with the gated head (do no harm by construction; ``model: {head: image}`` gives the paper's).
+#: The tiny one is what ships pre-trained (resources/weights/tiny.pt): with the snow cues, a gate
+#: that only darkens and acts only over an alpha of 0.5 (config/pretrain.yaml says why).
 PRESETS: dict[str, dict] = {
     "paper": dict(frames=5, num_feat=16, deformable_groups=8, extract_blocks=5, reconstruct_blocks=10,
                   embed_dim=16, patch_size=4, depths=[8, 8, 8, 8], heads=[8, 8, 8, 8], d_state=16, ssm_expand=2, head="gated"),
     "tiny": dict(frames=5, num_feat=8, deformable_groups=2, extract_blocks=1, reconstruct_blocks=2,
                  embed_dim=16, patch_size=4, depths=[1, 1, 1, 1], heads=[2, 2, 2, 2], d_state=16, ssm_expand=2,
-                 ffn_mult=2, head="gated"),
+                 ffn_mult=2, head="gated", snow_cues=True, darken_only=True, alpha_floor=0.5),
 }
 
 
@@ -121,7 +126,10 @@ def model_config(preset: str = "paper", overrides: dict | None = None, where: st
     """The :class:`ModelConfig` of ``preset`` with ``overrides`` applied (a :class:`UserError` if bad)."""
     if preset not in PRESETS:
         raise UserError(where, f"unknown model preset {preset!r}; choose one of {sorted(PRESETS)}")
+    merged = {**PRESETS[preset], **(overrides or {})}
+    if merged.get("head") == "image":  # the gate's options belong to the gate: {head: image} drops the preset's
+        merged.update({k: GATE_DEFAULTS[k] for k in GATE_DEFAULTS if k not in (overrides or {})})
     try:
-        return ModelConfig.from_dict({**PRESETS[preset], **(overrides or {})})
+        return ModelConfig.from_dict(merged)
     except (TypeError, ValueError) as err:
         raise UserError(where, f"bad model config: {err}") from None

@@ -174,6 +174,13 @@ def run(config: str | Path, out: str | Path, ship: bool = False, root: str | Pat
         info["averaged_steps"] = averaged
         info["validation"]["averaged_val_psnr"] = float(np.mean([r["output_psnr"] for r in rows]))
     info["validation_log"] = validation_log(out / "log.csv")
+    last = [r for r in info["validation_log"] if r["step"] == summary["steps"]]
+    if info["validation"]["val_psnr"] is None and last:  # resumed at its last step: the log has it
+        info["validation"].update(val_psnr=last[-1]["val_psnr"], input_psnr=last[-1]["input_psnr"])
+    # the whole run's training time from its log (this call's alone when it resumed a run)
+    with open(out / "log.csv", newline="") as fh:
+        info["train_seconds_logged"] = sum(cfg.batch_size / float(r["samples_per_s"]) for r in csv.DictReader(fh)
+                                           if r.get("samples_per_s"))
     write_json(out / "pretrain.json", info)
     if ship:
         WEIGHTS_DIR.mkdir(parents=True, exist_ok=True)
