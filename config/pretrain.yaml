@@ -1,9 +1,16 @@
-# Pre-training recipe of the shipped weights (resources/weights/<preset>.pt + .json):
+# Pre-training recipe (what ships: resources/weights/<preset>.pt + .json, with --ship):
 #   PYTHONPATH=src python -m marinesnow.train.pretrain --config config/pretrain.yaml --out results/pretrain --ship
 # Needs the demo's frame and mask stores (`make` builds them: results/store/clean/, results/masks/)
 # and the SUBVO frames beside the repository (../shared/data/subvo, read in place, never copied).
 #
-# What ships (2026-12-15, stop 23): run E of this file. The tiny preset with the snow cues, a
+# NOT SHIPPED: the shipped weights are still the identity of the 300-step recipe recorded in
+# resources/weights/tiny.json (`--check` rebuilds from that JSON's recipe, not from this file).
+# This file is the best candidate so far (2026-12-15, stop 23), run E: out of domain it passes
+# the do-no-harm test at both strengths (+1.00 dB), but fine-tuned by the demo (train.init) it
+# broke SfM on eval_light (ATE 0.165 m vs 0.0013, dense points -8.5 %, reprojection error 0.86 px
+# vs 0.30) while changing ~100 pixels a frame (flakes darkened; 81 dB from its input), where +1
+# on a random 0.1 % of the pixels leaves SfM as it was; eval_heavy inliers 100.4 vs 101.7 none.
+# Shipping it needs the tiny preset set to its model keys below. Run E: the tiny preset with the snow cues, a
 # gate that only darkens (model.darken_only) and acts only over an alpha of 0.5 (alpha_floor),
 # trained on heavier and denser snow than hover_a's (dataset.augment.snow: 1-3 mask layers,
 # contrast over 8 levels times 0.25-3) for 3200 steps at lr 1e-3, batch 4, 96x96 crops; the

@@ -94,9 +94,9 @@ def test_shipped_weights_do_no_harm_out_of_domain(ood_rows):
     assert s["mean_colour_shift"] <= 2.0, s
 
 
-@pytest.mark.xfail(reason="the shipped tiny weights (the mean of a 3200-step CPU run's checkpoints from step 1000) "
-                          "gain +1.00 dB mean here (+0.45 worst) and do no harm at either strength; the later "
-                          "averages that gain +2 dB harm light snow (config/pretrain.yaml says what next)",
+@pytest.mark.xfail(reason="the shipped tiny weights are the identity (their gate closed in 300 CPU steps); the "
+                          "recipe's best candidate (config/pretrain.yaml: the mean of a 3200-step run's checkpoints) "
+                          "gains +1.00 dB here with no harm, but broke SfM on the demo's eval_light",
                    strict=False)
 def test_shipped_weights_gain_2db_out_of_domain(ood_rows):
     assert summarize([r for r in ood_rows if r["strength"] == 1.0])["mean_psnr_gain_db"] >= 2.0

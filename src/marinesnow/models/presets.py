@@ -111,14 +111,14 @@ GATE_DEFAULTS = {"snow_cues": False, "darken_only": False, "alpha_floor": 0.0}
 
 #: The paper's configuration (BVI-Mamba's public config) and a small one for the CPU demo, both
 #: with the gated head (do no harm by construction; ``model: {head: image}`` gives the paper's).
-#: The tiny one is what ships pre-trained (resources/weights/tiny.pt): with the snow cues, a gate
-#: that only darkens and acts only over an alpha of 0.5 (config/pretrain.yaml says why).
+#: The recipe's candidate (config/pretrain.yaml) adds the snow cues, a darken-only gate and an
+#: alpha floor of 0.5 to the tiny one; it is not shipped (it broke SfM on the demo's eval_light).
 PRESETS: dict[str, dict] = {
     "paper": dict(frames=5, num_feat=16, deformable_groups=8, extract_blocks=5, reconstruct_blocks=10,
                   embed_dim=16, patch_size=4, depths=[8, 8, 8, 8], heads=[8, 8, 8, 8], d_state=16, ssm_expand=2, head="gated"),
     "tiny": dict(frames=5, num_feat=8, deformable_groups=2, extract_blocks=1, reconstruct_blocks=2,
                  embed_dim=16, patch_size=4, depths=[1, 1, 1, 1], heads=[2, 2, 2, 2], d_state=16, ssm_expand=2,
-                 ffn_mult=2, head="gated", snow_cues=True, darken_only=True, alpha_floor=0.5),
+                 ffn_mult=2, head="gated"),
 }
 
 
