@@ -33,6 +33,17 @@
 # opening, or >= the neighbours' dilation) keeps -2.2 dB (spatial) or kills the gain (temporal).
 # What next: a lower learning rate (the paper's 1e-4) or an EMA of the weights over a longer
 # run (a GPU), and a gate that sees more than 9x9 of context (its false positives are textures).
+# Stop 24 (2026-12-15) measured the candidate twice more:
+# - On frames with NO snow (the held-out SUBVO frames 180-220 in 5 palettes, whole 640x360
+#   windows) it changes 0.04-0.49 % of the pixels by more than 10 grey levels (mean 0.17 %, up
+#   to 139 levels): it darkens the bright rim of the pole, the burnt-in timestamp and spots of
+#   tile grout. That is harm, and the composited test set cannot see it (PSNR and mean colour
+#   barely move). Raising its alpha floor at inference does not cure it: floor 0.7 -> +0.76 dB,
+#   0.11 % changed; 0.85 -> +0.51 dB, 0.07 % (max 0.28 %). The JSON now records this check
+#   (snow_free) and tests/metrics/test_ood.py holds shipped weights to <= 0.01 % of a frame.
+# - The eval_light SfM break is a bistable reconstruction, not noise: the same frames under 8
+#   mapper seeds broke 2 times (seeds 0 and 4, the same bent trajectory, 0.86 px), no
+#   enhancement 0 times; COLMAP's default bundle adjustment budget does not fix it.
 #
 # History of the runs before (2026-12-14/15):
 # The weights shipped before these were 300 steps, batch 2, 96x96 crops, on 2 shared CPU

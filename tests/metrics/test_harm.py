@@ -37,8 +37,12 @@ def test_keypoints_split_adds_up():
 def test_change_metrics_and_shares():
     inp = np.full((8, 8, 3), 100, np.uint8)
     region = np.zeros((8, 8), bool)
-    assert change_metrics([inp], [inp], [region]) == {"psnr_off_snow_vs_input": 100.0, "colour_shift_off_snow": 0.0}
+    assert change_metrics([inp], [inp], [region]) == {"psnr_off_snow_vs_input": 100.0, "colour_shift_off_snow": 0.0,
+                                                      "changed_off_snow": 0.0}
     assert change_metrics([inp + 3], [inp], [region])["colour_shift_off_snow"] == 3.0
+    spot = inp.copy()
+    spot[0, :2] = 80  # 2 of 64 pixels darkened by 20 levels, in one frame of two
+    assert change_metrics([spot, inp], [inp, inp], [region, region])["changed_off_snow"] == 1 / 64
     assert _share(150, 100, 200) == 0.5 and _share(90, 100, 200) == -0.1 and _share(1, 1, 1) is None
 
 
@@ -49,3 +53,9 @@ def test_report_flags_a_method_that_changes_the_scene():
             {"sequence": "s", "method": "tint", "psnr_off_snow_vs_input": 30.0, "colour_shift_off_snow": 6.0}]
     flags = harm_flags(method_table(json.loads(json.dumps(rows))), ["good", "tint"])
     assert len(flags) == 1 and flags[0][0].startswith("tint changes the scene")
+    # blobs on the scene: PSNR and mean colour stay within their bars, the changed share does not
+    blobs = [dict(r, changed_off_snow=c) for r, c in zip(rows, [0.0, 2e-4, 5e-4, 0.0])]
+    blobs.append({"sequence": "s", "method": "blobs", "psnr_off_snow_vs_input": 48.0, "colour_shift_off_snow": 0.1,
+                  "changed_off_snow": 4e-3})
+    flags = harm_flags(method_table(json.loads(json.dumps(blobs))), ["good", "blobs"])
+    assert [f[0].split()[0] for f in flags] == ["blobs"] and "0.400% of its pixels" in flags[0][0]

@@ -29,9 +29,46 @@ def test_change_outside_snow_sees_a_colour_shift_and_ignores_the_snow():
     snow[10:20, 10:20] = True
     out = inp.copy()
     out[snow] = 255  # changes on snow do not count
-    assert change_outside_snow(out, inp, snow) == {"psnr_off_snow": 100.0, "colour_shift": 0.0}
+    assert change_outside_snow(out, inp, snow) == {"psnr_off_snow": 100.0, "colour_shift": 0.0, "changed_off_snow": 0.0}
     shifted = (inp.astype(int) + [0, 0, 3]).astype(np.uint8)
     assert change_outside_snow(shifted, inp, snow)["colour_shift"] == pytest.approx(3.0)
+    assert change_outside_snow(shifted, inp, snow)["changed_off_snow"] == 0.0  # 3 levels: within the snow's reach
+
+
+def test_changed_off_snow_counts_the_pixels_changed_by_more_than_ten_levels():
+    from marinesnow.metrics.harm import CHANGE_LEVELS
+
+    rng = np.random.default_rng(2)
+    inp = rng.integers(20, 200, (30, 40, 3), dtype=np.uint8)
+    snow = rng.random((30, 40)) < 0.1
+    out = inp.astype(int)
+    blob = np.zeros((30, 40), bool)
+    blob[3:5, 30:36] = True  # a darkened highlight: 12 pixels, one channel by 11 levels
+    out[blob, 1] -= CHANGE_LEVELS + 1
+    out[20:22, 2:5, 0] += CHANGE_LEVELS  # exactly the limit: not counted
+    out[snow] = 0  # on the snow: not counted
+    got = change_outside_snow(out.astype(np.uint8), inp, snow)["changed_off_snow"]
+    assert got == pytest.approx((blob & ~snow).sum() / (~snow).sum())
+    assert 0 < got < 0.02
+
+
+def test_snow_free_items_are_clean_windows_spread_over_each_source():
+    from marinesnow.metrics.ood import score_change, snow_free_items, summarize_change
+
+    clip = np.arange(30)[:, None, None, None] * np.ones((1, 12, 16, 3), np.uint8)  # frame j is all j
+    items = snow_free_items({"a": clip + 100, "b": clip[:8]}, per_source=3, frames=5, seed=4)
+    assert [(i.source, i.index) for i in items] == [("a", 0), ("a", 1), ("a", 2), ("b", 0), ("b", 1), ("b", 2)]
+    starts = [int(i.snowy[0, 0, 0, 0]) - 100 for i in items if i.source == "a"]
+    assert starts[0] < 9 <= starts[1] < 18 <= starts[2] <= 25  # one window in each third of the 26 starts
+    for it in items:
+        assert it.snowy.shape == (5, 12, 16, 3) and not it.snow.any()
+        assert np.array_equal(np.diff(it.snowy[:, 0, 0, 0].astype(int)), np.ones(4))  # consecutive frames
+        assert np.array_equal(it.clean, it.snowy[2])
+    rows = score_change(lambda w: w[len(w) // 2], items)  # the identity changes nothing
+    assert summarize_change(rows) == {"items": 6, "mean_psnr_vs_input": 100.0, "min_psnr_vs_input": 100.0,
+                                      "max_colour_shift": 0.0, "mean_changed": 0.0, "max_changed": 0.0}
+    dimmed = summarize_change(score_change(lambda w: np.where(w[2] >= 100, w[2] - 11, w[2]).astype(np.uint8), items))
+    assert dimmed["max_changed"] == 1.0 and dimmed["mean_changed"] == 0.5  # a's frames (>= 100) all, b's none
 
 
 def test_the_oracle_restores_exactly_the_pixels_over_each_threshold():
@@ -94,9 +131,27 @@ def test_shipped_weights_do_no_harm_out_of_domain(ood_rows):
     assert s["mean_colour_shift"] <= 2.0, s
 
 
+def test_shipped_weights_leave_snow_free_frames_alone():
+    if not SUBVO.is_dir():
+        pytest.skip("SUBVO frames (../shared/data/subvo) are not here")
+    from marinesnow.metrics.ood import SNOW_FREE_CHANGED_MAX, score_change, snow_free_items, summarize_change
+    from marinesnow.models.checkpoint import load_model
+    from marinesnow.models.weights import shipped_weights
+    from marinesnow.train.pretrain import load_image_folder
+
+    held_out = load_image_folder(SUBVO / "images", 180, 220, (640, 360))
+    sources = {"subvo": held_out, **{f"subvo_{k}": repalette(held_out, p) for k, p in PALETTES.items()}}
+    model = load_model(shipped_weights("tiny"))
+    rows = score_change(model_enhancer(model), snow_free_items(sources, per_source=2, frames=model.num_frames, seed=5))
+    worst = max(rows, key=lambda r: r["changed_off_snow"])
+    assert worst["changed_off_snow"] <= SNOW_FREE_CHANGED_MAX, worst
+    assert summarize_change(rows)["max_colour_shift"] <= 0.5
+
+
 @pytest.mark.xfail(reason="the shipped tiny weights are the identity (their gate closed in 300 CPU steps); the "
                           "recipe's best candidate (config/pretrain.yaml: the mean of a 3200-step run's checkpoints) "
-                          "gains +1.00 dB here with no harm, but broke SfM on the demo's eval_light",
+                          "gains +1.00 dB here, but changes up to 0.49 % of snow-free frames and made SfM on "
+                          "the demo's eval_light fragile",
                    strict=False)
 def test_shipped_weights_gain_2db_out_of_domain(ood_rows):
     assert summarize([r for r in ood_rows if r["strength"] == 1.0])["mean_psnr_gain_db"] >= 2.0

@@ -165,3 +165,26 @@ def test_the_training_section_reads_its_log_without_torch():
     code = ("import sys, marinesnow.report.train, marinesnow.train.log; "
             "sys.exit('torch' in sys.modules)")
     assert subprocess.run([sys.executable, "-c", code], timeout=120).returncode == 0
+
+
+def test_the_weights_section_shows_the_snow_free_check_and_flags_a_model_that_changes_frames(tmp_path):
+    import json
+
+    from marinesnow.metrics.ood import SNOW_FREE_CHANGED_MAX
+    from marinesnow.report import weights
+
+    info = {"sha256": "ab" * 32, "steps": 10, "device": "cpu", "command": "make it",
+            "out_of_domain": {"items": 1, "mean_psnr_gain_db": 1.0, "min_psnr_gain_db": 0.5, "mean_colour_shift": 0.1},
+            "out_of_domain_items": []}
+    meta = tmp_path / "tiny.json"
+    meta.write_text(json.dumps(info))
+    ctx = ReportContext(config={"train": {"init": "shipped"}})
+    assert "predates the snow-free check" in weights.render([str(meta)], ctx)
+    for changed, bad in ((0.0, False), (SNOW_FREE_CHANGED_MAX * 30, True)):
+        info["snow_free"] = {"items": 4, "mean_psnr_vs_input": 60.0, "min_psnr_vs_input": 45.5,
+                             "max_colour_shift": 0.1, "mean_changed": changed / 2, "max_changed": changed}
+        meta.write_text(json.dumps(info))
+        html = weights.render([str(meta)], ctx)
+        line = next(p for p in html.split("<p ") if "Snow-free frames" in p)
+        assert ("bad" in line.split(">")[0]) == bad, line
+        assert f"{changed:.3%} of a frame changed" in line and "45.5 dB" in line

@@ -149,3 +149,24 @@ def test_the_json_scores_light_snow_on_the_same_windows(trained):
         assert (f["source"], f["index"]) == (li["source"], li["index"])
         assert li["input_psnr"] > f["input_psnr"]  # a quarter of the snow: closer to the clean frame
         assert li["snow_fraction"] <= f["snow_fraction"]
+
+
+def test_the_json_scores_the_change_on_the_snow_free_validation_frames(trained):
+    from marinesnow.metrics.ood import model_enhancer, score_change
+    from marinesnow.models.checkpoint import load_model
+
+    root, info, _ = trained
+    doc = yaml.safe_load((root / "recipe.yaml").read_text())
+    items = pretrain.snow_free_val_items(doc, root, 5)
+    assert len(items) == len(info["snow_free_items"]) == info["snow_free"]["items"] == 1
+    it = items[0]
+    assert it.snowy.shape == (5, 48, 64, 3) and not it.snow.any()  # whole frames, no snow
+    scene = np.load(root / "scene.npy")
+    from marinesnow.metrics.ood import PALETTES, repalette
+
+    held = repalette(scene[8:12], PALETTES["blue_water"])
+    assert any(np.array_equal(it.clean, f) for f in held)  # the held-out frames in the source's palette
+    # the figures are the written model's on exactly these frames
+    again = score_change(model_enhancer(load_model(root / "out" / "model.pt")), items)
+    assert again == info["snow_free_items"]
+    assert info["snow_free"]["max_changed"] == max(r["changed_off_snow"] for r in again)

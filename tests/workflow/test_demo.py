@@ -14,6 +14,8 @@ import re
 import pytest
 from workflow_util import copy_workflow, planned_jobs, snakemake
 
+from marinesnow.report.summary import HARM_CHANGED_SHARE
+
 pytestmark = pytest.mark.slow
 
 
@@ -42,7 +44,8 @@ def _rows(demo) -> dict:
 def test_demo_snow_hurts_slam_and_the_model_does_no_harm(demo):
     """Issue 13: on eval_heavy the snow costs the clean twin >= 25 % of its dense points and >= 15 %
     of its inliers. Issue 14's harm bars: our model keeps the scene (colour shift <= 2 grey levels),
-    is not less stable than its input, loses no inliers on eval_heavy and no SLAM figure by more
+    changes no more than 0.1 % of its pixels off the snow by more than 10 grey levels (the report's
+    harm flag), is not less stable than its input, loses no inliers on eval_heavy and no SLAM figure by more
     than 3 % on eval_light."""
     rows = _rows(demo)
     none, clean = rows[("eval_heavy", "none")], rows[("eval_heavy", "clean")]
@@ -51,6 +54,7 @@ def test_demo_snow_hurts_slam_and_the_model_does_no_harm(demo):
     for seq in ("eval_heavy", "eval_light"):
         base, ours = rows[(seq, "none")], rows[(seq, "bvimamba")]
         assert ours["colour_shift_off_snow"] <= 2.0, seq
+        assert ours["changed_off_snow"] <= HARM_CHANGED_SHARE, seq
         assert ours["warp_error"] <= 1.02 * base["warp_error"], seq
     assert rows[("eval_heavy", "bvimamba")]["matches_inlier_per_pair"] >= rows[("eval_heavy", "none")][
         "matches_inlier_per_pair"]

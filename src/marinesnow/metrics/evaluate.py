@@ -139,7 +139,8 @@ SUMMARY_KEYS = [
     "sfm_reprojection_error_px", "dense_points", "psnr", "ssim", "ate_rmse", "ate_unit", "rpe_trans_rmse",
     "rpe_rot_rmse_deg", "dense_accuracy_median", "dense_completeness", "dense_fscore", "dense_within_depth_tol",
     "keypoints_snow_per_frame", "keypoints_scene_per_frame", "matches_inlier_snow_per_pair",
-    "matches_inlier_scene_per_pair", "psnr_off_snow_vs_input", "colour_shift_off_snow", "warp_error", "warp_pairs",
+    "matches_inlier_scene_per_pair", "psnr_off_snow_vs_input", "colour_shift_off_snow", "changed_off_snow",
+    "warp_error", "warp_pairs",
     "time_total_s",
 ]
 

@@ -5,6 +5,12 @@ The snow region of a frame is the renderer's snow layer where there is one (``sn
 ``alpha`` > ``ALPHA_SNOW``), else a detection on the snowy input: pixels more than
 ``DETECT_LEVELS`` grey levels brighter than their 7×7 median (marine snow is small bright
 blobs), grown by ``GROW_PX``.
+
+Off the snow a method should change nothing. The PSNR and the mean colour there see a change
+spread over the frame; a few confident blobs on the scene (a highlight on a pole, a burnt-in
+timestamp, the grout between tiles darkened as if they were flakes) barely move either, so the
+change is also counted per pixel: the share of off-snow pixels changed by more than
+``CHANGE_LEVELS`` grey levels in some channel, more than the snow can have put there.
 """
 
 from __future__ import annotations
@@ -14,6 +20,8 @@ import numpy as np
 ALPHA_SNOW = 0.02  # the renderer's alpha above which a pixel is snow (as issue 14 splits)
 DETECT_LEVELS = 12
 GROW_PX = 2
+#: a pixel off the snow changed by more than this (grey levels, in any channel) is a change of the scene
+CHANGE_LEVELS = 10
 
 
 def read_snow_alpha(path, frames: list[int]) -> dict[int, np.ndarray]:
@@ -46,15 +54,17 @@ def on_region(points: np.ndarray, region: np.ndarray) -> np.ndarray:
 
 def change_outside_snow(out: np.ndarray, inp: np.ndarray, snow: np.ndarray) -> dict:
     """How much ``out`` differs from ``inp`` (``(h, w, 3)`` uint8) where ``snow`` (bool) is False:
-    ``psnr_off_snow`` (dB, 100 when equal) and ``colour_shift`` (grey levels: the largest
-    per-channel shift of the mean colour)."""
+    ``psnr_off_snow`` (dB, 100 when equal), ``colour_shift`` (grey levels: the largest
+    per-channel shift of the mean colour) and ``changed_off_snow`` (the share of those pixels
+    changed by more than :data:`CHANGE_LEVELS` in some channel)."""
     off = ~snow
     if not off.any():
-        return {"psnr_off_snow": float("nan"), "colour_shift": float("nan")}
+        return {"psnr_off_snow": float("nan"), "colour_shift": float("nan"), "changed_off_snow": float("nan")}
     d = out.astype(np.float64)[off] - inp.astype(np.float64)[off]
     mse = float(np.mean(d ** 2))
     return {"psnr_off_snow": 100.0 if mse == 0 else min(100.0, 10 * np.log10(255.0 ** 2 / mse)),
-            "colour_shift": float(np.abs(d.mean(axis=0)).max())}
+            "colour_shift": float(np.abs(d.mean(axis=0)).max()),
+            "changed_off_snow": float(np.mean(np.abs(d).max(axis=1) > CHANGE_LEVELS))}
 
 
 def change_metrics(outputs: list[np.ndarray], inputs: list[np.ndarray], regions: list[np.ndarray]) -> dict:
@@ -66,7 +76,8 @@ def change_metrics(outputs: list[np.ndarray], inputs: list[np.ndarray], regions:
     ps = np.array([r["psnr_off_snow"] for r in rows])
     # the mean colour over the whole sequence: a shift of the palette, not per-frame noise
     return {"psnr_off_snow_vs_input": float(np.nanmean(ps)),
-            "colour_shift_off_snow": float(np.nanmax([r["colour_shift"] for r in rows]))}
+            "colour_shift_off_snow": float(np.nanmax([r["colour_shift"] for r in rows])),
+            "changed_off_snow": float(np.nanmean([r["changed_off_snow"] for r in rows]))}
 
 
 def split_summary(rows: list[dict]) -> dict:

@@ -5,6 +5,9 @@ Sources (each ``(N, H, W, 3)`` uint8, consecutive frames): held-out real SUBVO f
 held-out renders re-palettised to other waters (:data:`PALETTES`). Each item is a window of
 ``frames`` consecutive clean frames cropped to a snow mask's size, composed as the paper does
 (``clip(clean + M_t)``), with the exact snow region (``|M_t| > threshold`` levels).
+
+The same sources without snow (:func:`snow_free_items`: whole frames, input = clean) ask the
+do-no-harm question directly: anything a model changes there is a change of the scene.
 """
 
 from __future__ import annotations
@@ -71,6 +74,33 @@ def ood_items(sources: dict[str, np.ndarray], masks: np.ndarray, *, per_source: 
     return items
 
 
+#: the largest share of a snow-free frame that shipped weights may change by more than
+#: ``CHANGE_LEVELS`` (about 20 pixels of a 640×360 frame; tests/metrics/test_ood.py asserts it).
+#: Measured: the recipe's best candidate (config/pretrain.yaml) changes 0.04-0.49 % — it darkens
+#: the bright rim of a pole, a burnt-in timestamp and tile grout — so it is not shipped.
+SNOW_FREE_CHANGED_MAX = 1e-4
+
+
+def snow_free_items(sources: dict[str, np.ndarray], *, per_source: int = 2, frames: int = 5,
+                    seed: int = 0) -> list[OodItem]:
+    """``per_source`` windows of whole frames of each source with no snow added: ``snowy`` is the
+    clean window itself and the snow region is empty, so :func:`score_change` counts every change
+    (``changed_off_snow``: the share of the frame changed by more than ``CHANGE_LEVELS``). The
+    windows' starts are spread over the source (evenly, jittered from ``seed``)."""
+    rng = np.random.default_rng(seed)
+    items = []
+    for name, clip in sources.items():
+        n = len(clip)
+        span = max(n - frames, 0) + 1
+        for k in range(per_source):
+            lo, hi = k * span // per_source, max((k + 1) * span // per_source, k * span // per_source + 1)
+            j0 = int(rng.integers(lo, hi))
+            js = np.clip(np.arange(j0, j0 + frames), 0, n - 1)
+            window = np.ascontiguousarray(clip[js])
+            items.append(OodItem(name, k, window, window[frames // 2], np.zeros(window.shape[1:3], bool)))
+    return items
+
+
 def score_items(enhance, items: list[OodItem]) -> list[dict]:
     """Per item: PSNR/SSIM of the snowy input and of ``enhance(snowy)`` (``(T, h, w, 3)`` →
     ``(h, w, 3)`` uint8) against clean, and the output's change outside snow."""
@@ -87,14 +117,38 @@ def score_items(enhance, items: list[OodItem]) -> list[dict]:
     return rows
 
 
+def score_change(enhance, items: list[OodItem]) -> list[dict]:
+    """Per item: only the output's change outside snow against its input (what snow-free items
+    measure; their PSNR against clean is the same figure)."""
+    rows = []
+    for it in items:
+        inp = it.snowy[len(it.snowy) // 2]
+        rows.append({"source": it.source, "index": it.index, **change_outside_snow(enhance(it.snowy), inp, it.snow)})
+    return rows
+
+
 def summarize(rows: list[dict]) -> dict:
-    """The Done-when figures: mean gain, worst gain, mean and worst colour shift."""
+    """The Done-when figures: mean gain, worst gain, mean and worst colour shift, and the mean and
+    largest share of off-snow pixels changed by more than ``CHANGE_LEVELS``."""
     gain = np.array([r["output_psnr"] - r["input_psnr"] for r in rows])
     shift = np.array([r["colour_shift"] for r in rows])
+    changed = np.array([r["changed_off_snow"] for r in rows])
     return {"items": len(rows), "mean_psnr_gain_db": float(gain.mean()), "min_psnr_gain_db": float(gain.min()),
             "mean_ssim_gain": float(np.mean([r["output_ssim"] - r["input_ssim"] for r in rows])),
             "mean_colour_shift": float(shift.mean()), "max_colour_shift": float(shift.max()),
-            "mean_psnr_off_snow": float(np.mean([r["psnr_off_snow"] for r in rows]))}
+            "mean_psnr_off_snow": float(np.mean([r["psnr_off_snow"] for r in rows])),
+            "mean_changed_off_snow": float(changed.mean()), "max_changed_off_snow": float(changed.max())}
+
+
+def summarize_change(rows: list[dict]) -> dict:
+    """The do-no-harm figures of snow-free items (no PSNR gain there: input = clean): the
+    output's PSNR against its input (mean and worst, capped at 100 dB), the worst colour shift
+    and the mean and largest share of pixels changed by more than ``CHANGE_LEVELS``."""
+    ps = np.array([r["psnr_off_snow"] for r in rows])
+    changed = np.array([r["changed_off_snow"] for r in rows])
+    return {"items": len(rows), "mean_psnr_vs_input": float(ps.mean()), "min_psnr_vs_input": float(ps.min()),
+            "max_colour_shift": float(max(r["colour_shift"] for r in rows)),
+            "mean_changed": float(changed.mean()), "max_changed": float(changed.max())}
 
 
 def oracle_gains(items: list[OodItem], thresholds=(10, 20, 30, 60)) -> list[dict]:

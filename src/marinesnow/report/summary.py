@@ -34,6 +34,7 @@ COLUMNS = [
     ("keypoints_snow_per_frame", "snow keypoints / frame", "{:.0f}", -1),
     ("psnr_off_snow_vs_input", "off-snow PSNR vs input (dB)", "{:.1f}", 0),
     ("colour_shift_off_snow", "colour shift off snow", "{:.2f}", -1),
+    ("changed_off_snow", "off-snow pixels changed > 10 levels", "{:.3%}", -1),
     # neither way: smoothing (a median, a codec) lowers it too; only above the input's it flags jitter
     ("warp_error", "warp error (grey levels)", "{:.2f}", 0),
 ]
@@ -42,6 +43,9 @@ COLUMNS = [
 #: more than this (grey levels).
 HARM_PSNR_DB = 40.0
 HARM_COLOUR_LEVELS = 2.0
+#: ... or changes more of its pixels off the snow by over ``harm.CHANGE_LEVELS`` than this share (and
+#: than the clean twin does): confident blobs on the scene, which neither figure above sees
+HARM_CHANGED_SHARE = 1e-3
 #: A method is less stable than its input when its warping error on the static scene
 #: (:mod:`marinesnow.metrics.stability`) exceeds no enhancement's by more than this factor.
 STABILITY_TOLERANCE = 1.02
@@ -108,12 +112,16 @@ def harm_flags(table_: dict[str, dict], methods: list[str]) -> list[tuple[str, b
     """A (text, False) line for each method that changes the scene off the snow."""
     out = []
     bar = (table_.get(CEILING) or {}).get("psnr_off_snow_vs_input") or HARM_PSNR_DB
+    share_bar = max(HARM_CHANGED_SHARE, (table_.get(CEILING) or {}).get("changed_off_snow") or 0.0)
     for m in methods:
         ps, cs = table_[m].get("psnr_off_snow_vs_input"), table_[m].get("colour_shift_off_snow")
-        if (ps is not None and ps < bar) or (cs is not None and cs > HARM_COLOUR_LEVELS):
+        ch = table_[m].get("changed_off_snow")
+        if (ps is not None and ps < bar) or (cs is not None and cs > HARM_COLOUR_LEVELS) or \
+                (ch is not None and ch > share_bar):
             out.append((f"{m} changes the scene off the snow: {fmt(ps, '{:.1f}')} dB from its input (the bar: "
                         f"{bar:.1f} dB), mean colour shifted by {fmt(cs, '{:.2f}')} grey levels (the bar: "
-                        f"{HARM_COLOUR_LEVELS:.0f}).", False))
+                        f"{HARM_COLOUR_LEVELS:.0f}), {fmt(ch, '{:.3%}')} of its pixels changed by more than 10 "
+                        f"levels (the bar: {share_bar:.3%}).", False))
         we, base = table_[m].get("warp_error"), (table_.get("none") or {}).get("warp_error")
         if we is not None and base is not None and we > base * STABILITY_TOLERANCE:
             out.append((f"{m} is less stable than its input: frame-to-frame warping error {we:.2f} grey levels "

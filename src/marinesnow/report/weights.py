@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from ..metrics.ood import SNOW_FREE_CHANGED_MAX
 from .layout import esc, fmt, section, table
 
 
@@ -32,6 +33,17 @@ def render(files: list[str], ctx) -> str:
             f'{fmt(o.get("mean_psnr_gain_db"), "{:+.2f}")} dB (worst {fmt(o.get("min_psnr_gain_db"), "{:+.2f}")}), '
             f'mean colour shift off the snow {fmt(o.get("mean_colour_shift"), "{:.2f}")} grey levels '
             f'(bars: never worse, mean ≥ +2 dB, shift ≤ 2).</p>']
+    free = info.get("snow_free")
+    if free:
+        ok = free["max_changed"] <= SNOW_FREE_CHANGED_MAX
+        body.append(f'<p class="verdict{"" if ok else " bad"}">Snow-free frames of the same sources '
+                    f'({free["items"]} windows, nothing added): {free["max_changed"]:.3%} of a frame changed by more '
+                    f'than 10 grey levels at worst ({free["mean_changed"]:.3%} mean), PSNR against the input '
+                    f'{free["min_psnr_vs_input"]:.1f} dB at worst (bar: at most {SNOW_FREE_CHANGED_MAX:.2%} '
+                    f'changed: off the snow a model changes nothing).</p>')
+    else:
+        body.append('<p class="note">These weights\' JSON predates the snow-free check (their change on frames '
+                    'without snow was not recorded).</p>')
     rows = info.get("out_of_domain_items") or []
     body.append(table(["source", "input PSNR", "output PSNR", "input SSIM", "output SSIM", "off-snow PSNR vs input",
                        "colour shift"],

@@ -30,7 +30,17 @@ from ..dataset.manifest import manifest_tables
 from ..dataset.pairs import PairDataset
 from ..dataset.store import open_store
 from ..errors import UserError
-from ..metrics.ood import PALETTES, model_enhancer, ood_items, repalette, score_items, summarize
+from ..metrics.ood import (
+    PALETTES,
+    model_enhancer,
+    ood_items,
+    repalette,
+    score_change,
+    score_items,
+    snow_free_items,
+    summarize,
+    summarize_change,
+)
 from ..models.checkpoint import average_models, checkpoints, load_model, model_meta, save_model
 from ..models.presets import model_config
 from ..models.weights import WEIGHTS_DIR, sha256_of
@@ -111,6 +121,14 @@ def light_snow_items(doc: dict, root: Path, frames: int) -> list:
                      per_source=int(p["val_per_source"]), frames=frames, seed=int(p.get("seed", 0)) + 1)
 
 
+def snow_free_val_items(doc: dict, root: Path, frames: int) -> list:
+    """The recipe's validation sources as they are, whole frames and no snow added
+    (:func:`~marinesnow.metrics.ood.snow_free_items`): whatever a model changes there is harm."""
+    p = doc["pretrain"]
+    return snow_free_items(_sources(p["val_sources"], root), per_source=int(p["val_per_source"]), frames=frames,
+                           seed=int(p.get("seed", 0)) + 2)
+
+
 class ItemDataset(torch.utils.data.Dataset):
     """OOD items as ``(frames (T, 3, h, w), clean (3, h, w))`` floats in [0, 1] (validation)."""
 
@@ -161,6 +179,7 @@ def run(config: str | Path, out: str | Path, ship: bool = False, root: str | Pat
     rows = score_items(model_enhancer(model), val)
     ood = summarize(rows)
     light_rows = score_items(model_enhancer(model), light_snow_items(doc, root, model.num_frames))
+    free_rows = score_change(model_enhancer(model), snow_free_val_items(doc, root, model.num_frames))
     command = f"PYTHONPATH=src python -m marinesnow.train.pretrain --config {config} --out {out}" + \
         (" --ship" if ship else "")
     info = {"preset": cfg.preset, "model_config": summary["model_config"], "train_config": cfg.to_dict(),
@@ -169,7 +188,8 @@ def run(config: str | Path, out: str | Path, ship: bool = False, root: str | Pat
             "validation": {k: summary.get(k) for k in ("val_psnr", "val_ssim", "input_psnr", "input_ssim")},
             "out_of_domain": ood, "out_of_domain_items": rows,
             "out_of_domain_light_snow": {"strength": LIGHT_SNOW, **summarize(light_rows)},
-            "out_of_domain_light_snow_items": light_rows, "command": command}
+            "out_of_domain_light_snow_items": light_rows,
+            "snow_free": summarize_change(free_rows), "snow_free_items": free_rows, "command": command}
     if averaged:
         info["averaged_steps"] = averaged
         info["validation"]["averaged_val_psnr"] = float(np.mean([r["output_psnr"] for r in rows]))
@@ -298,7 +318,8 @@ def main(argv=None) -> int:
     except UserError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    print(json.dumps({"out_of_domain": info["out_of_domain"], "light_snow": info["out_of_domain_light_snow"]}, indent=1))
+    print(json.dumps({"out_of_domain": info["out_of_domain"], "light_snow": info["out_of_domain_light_snow"],
+                      "snow_free": info["snow_free"]}, indent=1))
     return 0
 
 
