@@ -172,6 +172,7 @@ metrics:
     max_num_features: 2048
     overlap: 4
     camera_model: OPENCV     # estimated when the recording has no intrinsics.json
+    restarts: 3              # mapper seeds; the best run is kept (one seed in four bent eval_light's trajectory)
   dense:
     backend: auto            # colmap (PatchMatch, CUDA) when pycolmap has CUDA, else cpu (plane sweep)
     scale: 0.5

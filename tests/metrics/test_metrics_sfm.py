@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -66,3 +68,32 @@ def test_sfm_on_real_underwater_footage(subvo, record_property, capsys):
               f"ATE RMSE {res['rmse']:.2f} cm (authors' VO: 7 cm)")
     # Not a target, a tripwire: a broken pipeline is off by the path length (~110 cm).
     assert res["rmse"] < 10.0
+
+
+def test_a_mapper_run_ranks_by_registered_images_then_reprojection_error():
+    def stats(reg, err):
+        return {"sfm_registered": reg, "sfm_reprojection_error_px": err}
+
+    ranked = sorted([stats(27, 0.86), stats(26, 0.2), stats(27, 0.30), stats(0, float("nan"))], key=sfm._rank)
+    assert [(s["sfm_registered"], s["sfm_reprojection_error_px"]) for s in ranked[1:]] == [(26, 0.2), (27, 0.86),
+                                                                                          (27, 0.30)]
+    assert ranked[0]["sfm_registered"] == 0
+
+
+def test_restarts_run_the_mapper_with_successive_seeds_and_keep_the_best(scene):
+    images, poses, K = scene
+    opts = sfm.SfmOptions(max_image_size=0, num_threads=1, seed=5, restarts=1)
+    single = sfm.run_sfm(images, range(10, 22), opts)
+    rec = sfm.run_sfm(images, range(10, 22), dataclasses.replace(opts, restarts=3))
+    runs = rec.stats["sfm_runs"]
+    assert [r["seed"] for r in runs] == [5, 6, 7]
+    assert len({r["sfm_reprojection_error_px"] for r in runs}) > 1  # the seeds take effect
+    # the first run is the single run (the same seed over the same matches)
+    assert {k: v for k, v in runs[0].items() if k != "seed"} == single.stats
+    kept = runs[rec.stats["sfm_run_kept"]]
+    assert sfm._rank(kept) == max(sfm._rank(r) for r in runs)
+    assert {k: v for k, v in kept.items() if k != "seed"} == {
+        k: v for k, v in rec.stats.items() if k not in ("sfm_runs", "sfm_run_kept")}
+    # the poses and points are the kept run's
+    assert len(rec.points) == rec.stats["sfm_points"] and len(rec.registered) == rec.stats["sfm_registered"]
+    assert "sfm_runs" not in single.stats

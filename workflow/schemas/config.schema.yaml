@@ -811,6 +811,14 @@ properties:
           ba_global_ratio: {type: number, minimum: 1, default: 1.5, description: "global bundle adjustment when the model grew by this factor (COLMAP: 1.1)"}
           ba_global_max_iterations: {type: integer, minimum: 1, default: 20}
           ba_local_max_iterations: {type: integer, minimum: 1, default: 10}
+          restarts:
+            type: integer
+            minimum: 1
+            default: 3
+            description: >
+              mapper runs (seeds seed, seed+1, ...) over the same matches; the one with the most images
+              registered, then the lowest reprojection error, is kept (one seed can settle into a bent
+              trajectory: 2 of 8 on the demo's enhanced eval_light)
           verbose: {type: boolean, default: false, description: COLMAP's INFO log}
       dense:
         type: object

@@ -8,6 +8,15 @@ the mean reprojection error. The poses and sparse points also feed the dense map
 ``incremental_mapping`` returns an empty dict, not an exception, when it finds no initial
 pair (snow-covered or textureless input): that is a result (nothing registered), not an
 error. With several models (the sequence broke apart) the largest one is used.
+
+The incremental mapper is not a smooth function of its input: on a sequence it usually
+reconstructs well, some seeds settle into a bent trajectory (measured on the demo's eval_light,
+enhanced: 2 of 8 seeds, 0.86 px reprojection error against 0.30 and an ATE of 0.165 m against
+0.0013; unenhanced, 0 of 8). One seed then decides between two methods by luck. ``restarts``
+runs the mapper that many times over the same features and matches, with seeds ``seed``,
+``seed + 1``, ..., and keeps the best reconstruction by what needs no ground truth: the most
+images registered, then the lowest mean reprojection error. Every run's figures are kept
+(``stats["sfm_runs"]``).
 """
 
 from __future__ import annotations
@@ -31,7 +40,8 @@ class SfmOptions:
     adjustment settings trade a little accuracy for time: a global adjustment only when the
     model grew by ``ba_global_ratio`` (COLMAP: 1.1), at most ``ba_global_max_iterations`` /
     ``ba_local_max_iterations`` solver iterations (on SUBVO this halved mapping time and
-    left the ATE unchanged to 0.1 mm). ``verbose`` lets COLMAP log at INFO level.
+    left the ATE unchanged to 0.1 mm). ``restarts``: mapper runs with seeds ``seed`` … ``seed +
+    restarts − 1``, the best kept (see the module docstring). ``verbose`` lets COLMAP log at INFO level.
     """
 
     max_image_size: int = 640
@@ -45,6 +55,7 @@ class SfmOptions:
     ba_global_max_iterations: int = 20
     ba_local_max_iterations: int = 10
     seed: int = 0
+    restarts: int = 3
     num_threads: int = 2
     verbose: bool = False
 
@@ -181,16 +192,24 @@ def _run(pycolmap, images, frames, opts, K, workdir) -> SfmResult:
         pycolmap.match_sequential(db, matching_options=matching, pairing_options=pairing,
                                   verification_options=verification, device=pycolmap.Device.cpu)
 
-        mapping = _mapping_options(pycolmap, opts, fixed_intrinsics=K is not None)
-        out.mkdir(exist_ok=True)
-        models = pycolmap.incremental_mapping(db, img_dir, out, options=mapping)
-
         n = len(frames)
-        if not models:
-            result.stats = _stats(n, None, 0)
+        runs = []  # (rank key, stats, reconstruction) per mapper run
+        for r in range(max(1, opts.restarts)):
+            mapping = _mapping_options(pycolmap, opts, fixed_intrinsics=K is not None, seed=opts.seed + r)
+            run_dir = out if r == 0 else out / f"restart{r}"
+            run_dir.mkdir(parents=True, exist_ok=True)
+            models = pycolmap.incremental_mapping(db, img_dir, run_dir, options=mapping)
+            rec = max(models.values(), key=lambda m: (m.num_reg_images(), m.num_points3D())) if models else None
+            stats = _stats(n, rec, len(models))
+            runs.append((_rank(stats), {"seed": opts.seed + r, **stats}, rec))
+        best = max(range(len(runs)), key=lambda i: (runs[i][0], -i))  # ties: the first run
+        _, stats, rec = runs[best]
+        result.stats = {k: v for k, v in stats.items() if k != "seed"}
+        if len(runs) > 1:
+            result.stats["sfm_runs"] = [s for _, s, _ in runs]
+            result.stats["sfm_run_kept"] = best
+        if rec is None:
             return result
-        rec = max(models.values(), key=lambda r: (r.num_reg_images(), r.num_points3D()))
-        result.stats = _stats(n, rec, len(models))
         result.reconstruction = rec
         ids = {}
         for image_id in rec.reg_image_ids():
@@ -216,17 +235,25 @@ def _run(pycolmap, images, frames, opts, K, workdir) -> SfmResult:
     return result
 
 
-def _mapping_options(pycolmap, opts, fixed_intrinsics: bool):
-    """COLMAP's incremental mapper, seeded and bounded as ``opts`` says."""
+def _rank(stats: dict) -> tuple:
+    """What makes one mapper run better than another without ground truth: more images
+    registered, then a lower mean reprojection error (a run with no points ranks last)."""
+    err = stats["sfm_reprojection_error_px"]
+    return (stats["sfm_registered"], -err if np.isfinite(err) else -np.inf)
+
+
+def _mapping_options(pycolmap, opts, fixed_intrinsics: bool, seed: int | None = None):
+    """COLMAP's incremental mapper, seeded (``seed``, default ``opts.seed``) and bounded as ``opts`` says."""
+    seed = opts.seed if seed is None else seed
     mapping = pycolmap.IncrementalPipelineOptions()
     mapping.num_threads = opts.num_threads
-    mapping.random_seed = opts.seed
+    mapping.random_seed = seed
     mapping.min_num_matches = opts.min_num_inliers
     mapping.multiple_models = True
     mapping.mapper.init_min_num_inliers = opts.init_min_num_inliers
     mapping.mapper.init_min_tri_angle = opts.init_min_tri_angle
-    mapping.mapper.random_seed = opts.seed
-    mapping.triangulation.random_seed = opts.seed
+    mapping.mapper.random_seed = seed
+    mapping.triangulation.random_seed = seed
     mapping.ba_global_frames_ratio = opts.ba_global_ratio
     mapping.ba_global_points_ratio = opts.ba_global_ratio
     mapping.ba_global_max_num_iterations = opts.ba_global_max_iterations
