@@ -75,8 +75,14 @@ def test_outputs_and_ground_truth_metrics(evaluated):
     folder = out / "none" / "syn"
     for name in ("metrics.json", "frames.csv", "trajectory.txt", "dense.ply"):
         assert (folder / name).stat().st_size > 0
-    m = json.loads((folder / "metrics.json").read_text())["metrics"]
+    def no_nan(name):
+        raise AssertionError(f"metrics.json holds {name}: not JSON")
+
+    m = json.loads((folder / "metrics.json").read_text(), parse_constant=no_nan)["metrics"]
     assert m["sfm_registered_fraction"] == 1.0 and m["ate_unit"] == "m"
+    # the mapper's restarts (the default: 3), each run's figures kept, the best one's reported
+    assert [r["seed"] for r in m["sfm_runs"]] == [0, 1, 2]
+    assert m["sfm_points"] == m["sfm_runs"][m["sfm_run_kept"]]["sfm_points"]
     assert m["ate_rmse"] < 0.005 and m["rpe_rot_rmse_deg"] < 0.5
     assert m["dense_within_depth_tol"] > 0.8 and m["dense_completeness"] > 0.3
     from marinesnow.metrics.trajectory import read_tum
@@ -145,3 +151,12 @@ def test_report_section_without_a_summary_says_so():
 
     html = report_metrics.render([], ReportContext(config={}))
     assert "No metrics summary" in html and 'id="metrics"' in html
+
+
+def test_clean_json_cleans_nested_values():
+    from marinesnow.metrics.evaluate import _clean_json
+
+    d = _clean_json({"a": np.float32(1.5), "b": float("nan"), "runs": [{"x": float("inf"), "n": np.int64(3)}, 2]})
+    assert d == {"a": 1.5, "b": None, "runs": [{"x": None, "n": 3}, 2]}
+    assert isinstance(d["runs"][0]["n"], int)
+    json.dumps(d, allow_nan=False)

@@ -257,17 +257,20 @@ def _write_trajectory(path: Path, rec, fps: Fraction) -> None:
 
 
 def _clean_json(d: dict) -> dict:
-    """NaN/inf -> None (valid JSON), numpy scalars -> Python."""
-    out = {}
-    for k, v in d.items():
+    """NaN/inf -> None (valid JSON), numpy scalars -> Python, in nested dicts and lists too
+    (``sfm_runs``)."""
+    def clean(v):
         if isinstance(v, (np.floating, float)):
-            v = float(v)
-            out[k] = v if math.isfinite(v) else None
-        elif isinstance(v, np.integer):
-            out[k] = int(v)
-        else:
-            out[k] = v
-    return out
+            return float(v) if math.isfinite(float(v)) else None
+        if isinstance(v, np.integer):
+            return int(v)
+        if isinstance(v, dict):
+            return {k: clean(x) for k, x in v.items()}
+        if isinstance(v, (list, tuple)):
+            return [clean(x) for x in v]
+        return v
+
+    return clean(d)
 
 
 def _ground_truth_metrics(images, frames, rec, points, gt: GroundTruth, opts: GroundTruthOptions, regions=None):
