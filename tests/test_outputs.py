@@ -66,13 +66,16 @@ def test_a_stale_temp_whose_pid_was_reused_by_a_live_process_is_swept(tmp_path):
         reused = tmp_path / f".clip.tmp{sleeper.pid}.mkv"
         own = tmp_path / f".clip.tmp{os.getppid()}.mkv"  # a live process's, written after it started: kept
         own.write_bytes(b"busy")
+        live = {int(d) for d in os.listdir("/proc") if d.isdigit()}  # just before the sweep
         removed = sweep_stale(tmp_path / "clip.mkv")
         assert sleeper.poll() is None and reused in removed and not reused.exists()
         assert own.exists() and own not in removed
         # what is left: files of processes that took a PID while they were being made (other
-        # users of this machine), started before their file, so possibly its writer
+        # users of this machine), started before their file, so possibly its writer. They were
+        # alive when the sweep began (not necessarily now: a short job beside this test may have
+        # ended since, which made the check "alive now" fail under a parallel make report)
         left = [int(p.name.split("tmp")[1].split(".")[0]) for p in tmp_path.iterdir() if p != own]
-        assert all(os.path.exists(f"/proc/{pid}") for pid in left), left
+        assert set(left) <= live, sorted(set(left) - live)
     finally:
         sleeper.kill()
         sleeper.wait()
