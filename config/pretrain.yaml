@@ -31,7 +31,9 @@
 # darkening, where its alpha opens on bright textures (tile grout, 10 % of real SUBVO pixels
 # over 0.5 at step 1600 of this run). Bounding the darkening by the cues at inference (out >=
 # opening, or >= the neighbours' dilation) keeps -2.2 dB (spatial) or kills the gain (temporal).
-# What next: a lower learning rate (the paper's 1e-4) or an EMA of the weights over a longer
+# Stage 2, config/pretrain-finetune.yaml (stop 24): this candidate fine-tuned at lr 1e-4 with
+# alpha_pos_weight 3 gains +2.44 dB on the test set with no composited harm, and still fails the
+# snow-free check (0.32 % of a frame). What next: a lower learning rate (the paper's 1e-4) or an EMA of the weights over a longer
 # run (a GPU), and a gate that sees more than 9x9 of context (its false positives are textures).
 # Stop 24 (2026-12-15) measured the candidate twice more:
 # - On frames with NO snow (the held-out SUBVO frames 180-220 in 5 palettes, whole 640x360
