@@ -150,6 +150,7 @@ enhance:
     # feathering gives it no weight (its outer quarter), so tiled = untiled within 1e-4 (2e-5 measured)
     bvimamba: {kind: model, checkpoint: results/train/model.pt, tile: 640, overlap: 192, batch: 1}
     # bem: {kind: external, command: "python /opt/BEM/infer.py --input {input} --output {output}"}
+  keep: []         # [[x, y, w, h], ...]: burnt-in overlays (timestamp, depth) every method leaves as recorded
   preview: true
   stills: 3
 

@@ -300,7 +300,25 @@ def check_plan(config: dict, source: str = "config", cache_path: str | Path | No
                 if x + w > info["width"] or y + h > info["height"]:
                     raise UserError(source, f"key '{key}.patches.{i}': box [{x}, {y}, {w}, {h}] is outside the "
                                             f"{info['width']}x{info['height']} frame of {c.recording!r}")
+        if c.kind == "eval":
+            boxes, where = keep_boxes(config, c.id)
+            for i, (x, y, w, h) in enumerate(boxes):
+                if w == 0 or h == 0:
+                    raise UserError(source, f"key '{where}.{i}': box [{x}, {y}, {w}, {h}] has no area")
+                if x + w > info["width"] or y + h > info["height"]:
+                    raise UserError(source, f"key '{where}.{i}': box [{x}, {y}, {w}, {h}] is outside the "
+                                            f"{info['width']}x{info['height']} frame of {c.recording!r}")
     _check_holdout(config, source)
+
+
+def keep_boxes(config: dict, sequence: str) -> tuple[list[list[int]], str]:
+    """The overlay boxes every method leaves alone on evaluation sequence ``sequence`` and the key
+    they come from: its own ``eval_sequences.<id>.keep`` when set (``[]`` included), else
+    ``enhance.keep``."""
+    own = ((config.get("eval_sequences") or {}).get(sequence) or {}).get("keep")
+    if own is not None:
+        return [list(b) for b in own], f"eval_sequences.{sequence}.keep"
+    return [list(b) for b in ((config.get("enhance") or {}).get("keep") or [])], "enhance.keep"
 
 
 def _check_holdout(config: dict, source: str) -> None:

@@ -188,3 +188,22 @@ def test_the_weights_section_shows_the_snow_free_check_and_flags_a_model_that_ch
         line = next(p for p in html.split("<p ") if "Snow-free frames" in p)
         assert ("bad" in line.split(">")[0]) == bad, line
         assert f"{changed:.3%} of a frame changed" in line and "45.5 dB" in line
+
+
+def test_the_enhancement_section_names_the_kept_overlay_boxes(tmp_path):
+    import json
+
+    from marinesnow.report import enhance
+
+    def stats(method, seq, keep):
+        d = tmp_path / method
+        d.mkdir(exist_ok=True)
+        p = d / f"{seq}.json"
+        p.write_text(json.dumps({"method": method, "kind": method, "frames": 4, "fps_processed": 2.0,
+                                 "settings": {"kind": method}, "keep": keep}))
+        return str(p)
+
+    plain = [stats("none", "s1", []), stats("none", "s2", [])]
+    assert "Left exactly as recorded" not in enhance.render(plain, ReportContext(config={}))
+    html = enhance.render(plain[:1] + [stats("none", "s2", [[0, 0, 40, 12], [5, 6, 7, 8]])], ReportContext(config={}))
+    assert "Left exactly as recorded" in html and "s2: [0, 0, 40, 12], [5, 6, 7, 8]." in html and "s1:" not in html

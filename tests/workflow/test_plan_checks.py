@@ -53,10 +53,15 @@ CASES = [
     ({"dataset": {"holdout": {"clean": ["nope"]}}}, "key 'dataset.holdout.clean.0': 'nope' is not one of"),
     ({"dataset": {"holdout": {"masks": ["zz/p0"]}}}, "key 'dataset.holdout.masks.0': 'zz/p0'"),
     ({"enhance": {"methods": {"median_spatial": {"k": 4}}}}, "enhance.methods.median_spatial.k: 4 is not valid"),
+    ({"enhance": {"keep": [[0, 0, 64, 8], [60, 40, 8, 8]]}},
+     "key 'enhance.keep.1': box [60, 40, 8, 8] is outside the 64x48 frame of 'rec'"),
+    ({"eval_sequences": {"e": {"recording": "rec", "start": 10, "end": 14, "keep": [[0, 0, 5]]}}},
+     "key 'eval_sequences.e.keep.0'"),
 ]
 
 
-@pytest.mark.parametrize("extra,message", CASES, ids=["missing", "past-end", "box", "holdout", "holdout-mask", "even-k"])
+@pytest.mark.parametrize("extra,message", CASES, ids=["missing", "past-end", "box", "holdout", "holdout-mask", "even-k",
+                                                      "keep-outside", "keep-short"])
 def test_a_dry_run_stops_with_one_line(small, extra, message):
     work, _ = small
     assert message in plan_error(work, extra)

@@ -30,7 +30,7 @@ def workdir(tmp_path_factory) -> Path:
         "clips": {"preview": True},
         "enhance": {"methods": {"none": {}, "median_temporal": {"k": 3, "frames": 3},
                                 "copy": {"kind": "external", "command": "cp {input} {output}"}},
-                    "stills": 2},
+                    "stills": 2, "keep": [[0, 0, 20, 6]]},  # a burnt-in overlay every method leaves alone
     }
     return copy_workflow(root / "repo", config)
 
@@ -53,6 +53,9 @@ def test_report_from_real_outputs_and_idempotent(workdir):
         assert len(list((workdir / f"results/enhanced/{method}/e.stills").glob("*.png"))) == 2
         assert f">{method}<" in report
     assert np.array_equal(video.read_video(workdir / "results/enhanced/copy/e.mkv"), eval_clip)
+    median = video.read_video(workdir / "results/enhanced/median_temporal/e.mkv")
+    assert np.array_equal(median[:, :6, :20], eval_clip[:, :6, :20]) and not np.array_equal(median, eval_clip)
+    assert json.loads((workdir / "results/enhanced/median_temporal/e.json").read_text())["keep"] == [[0, 0, 20, 6]]
     r = snakemake(workdir, "-j2", "results/report.html")
     assert "Nothing to be done" in r.stdout + r.stderr
 

@@ -6,6 +6,7 @@ from pathlib import Path
 from snakemake.utils import validate
 
 from marinesnow import config as msconfig
+from marinesnow.config import keep_boxes
 from marinesnow.enhance.registry import method_settings
 from marinesnow.errors import UserError
 

@@ -34,6 +34,9 @@ rule enhance:
     params:
         method=lambda wc: METHODS[wc.method],
         stills=ENHANCE["stills"],
+        # overlay boxes left as they are (enhance.keep or the sequence's own keep), and their key
+        keep=lambda wc: keep_boxes(config, wc.sequence)[0],
+        keep_where=lambda wc: keep_boxes(config, wc.sequence)[1],
     script:
         "../scripts/enhance.py"
 

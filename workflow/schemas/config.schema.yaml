@@ -31,6 +31,24 @@ $defs:
     items: {type: integer, minimum: 0}
     minItems: 4
     maxItems: 4
+  keep:
+    description: >
+      [x, y, w, h] boxes (pixels of the recording) that every method leaves exactly as they are:
+      what the camera burns into the picture (timestamp, depth, heading, logo), which is neither
+      scene nor snow
+    type: array
+    items: {$ref: "#/$defs/box"}
+  eval_clip:
+    type: object
+    additionalProperties: false
+    required: [recording, start, end]
+    properties:
+      recording: {type: string, description: a key of 'recordings'}
+      start: {$ref: "#/$defs/time"}
+      end: {$ref: "#/$defs/time"}
+      keep:
+        $ref: "#/$defs/keep"
+        description: "this sequence's overlay boxes, in place of enhance.keep ([] keeps nothing)"
 
   odd:
     description: an odd integer of at least 3
@@ -407,7 +425,7 @@ properties:
     description: sequences that are enhanced and measured
     default: {}
     propertyNames: {$ref: "#/$defs/id"}
-    additionalProperties: {$ref: "#/$defs/clip"}
+    additionalProperties: {$ref: "#/$defs/eval_clip"}
 
   clips:
     type: object
@@ -734,6 +752,12 @@ properties:
           type: object
           properties:
             kind: {enum: [none, median_spatial, median_adaptive, median_temporal, model, external]}
+      keep:
+        $ref: "#/$defs/keep"
+        default: []
+        description: >
+          overlay boxes every method leaves as they are, on every evaluation sequence (a sequence's
+          own 'keep' replaces them); e.g. [[0, 0, 420, 36]] for a timestamp along the top left
       preview:
         type: boolean
         default: true

@@ -14,5 +14,6 @@ with logs.rule(snakemake) as log:
     stats = enhance_sequence(snakemake.wildcards.method, dict(snakemake.params.method), snakemake.input.video,
                              out.video, out.stats, checkpoint=snakemake.input.get("checkpoint"),
                              preview=out.get("preview"), stills_dir=out.get("stills"),
-                             stills=snakemake.params.stills)
+                             stills=snakemake.params.stills, keep=snakemake.params.keep,
+                             keep_where=snakemake.params.keep_where)
     log.info("%s: %d frames at %.2f fps", out.video, stats["frames"], stats["fps_processed"])

@@ -34,11 +34,14 @@ def _enhance(args: argparse.Namespace) -> None:
         spec["command"] = args.command
     if args.checkpoint:
         spec["checkpoint"] = args.checkpoint
+    from .keep import parse_box
+
     spec = method_settings(args.method, spec, where="--set")
+    keep = [parse_box(b) for b in args.keep or []]
     out = Path(args.out)
     stats = enhance_sequence(args.method, spec, args.input, out, out.with_suffix(".json"), fps=args.fps,
                              preview=args.preview, stills_dir=out.with_suffix(".stills") if args.stills else None,
-                             stills=args.stills, progress=not args.quiet)
+                             stills=args.stills, progress=not args.quiet, keep=keep, keep_where="--keep")
     print(f"{out}: {stats['frames']} frames {stats['width']}x{stats['height']} with {args.method} "
           f"at {stats['fps_processed']:.2f} frames/s")
 
@@ -57,6 +60,9 @@ def add_parser(subparsers) -> None:
     en.add_argument("--checkpoint", help="model: the trained model.pt (default: the shipped weights, "
                                          "resources/weights/tiny.pt)")
     en.add_argument("--command", help="external: command with {input} and {output}")
+    en.add_argument("--keep", action="append", metavar="X,Y,W,H",
+                    help="a box (pixels) the output takes unchanged from the input, e.g. a burnt-in "
+                         "timestamp or depth readout; repeat for several")
     en.add_argument("--fps", type=float, help="frame rate of a frame folder")
     en.add_argument("--preview", help="also write an H.264 preview to this .mp4")
     en.add_argument("--stills", type=int, default=0, help="PNG stills to write beside the output")

@@ -22,6 +22,7 @@ import numpy as np
 from ..clips.video import VideoWriter, probe, read_frames
 from ..errors import UserError
 from ..outputs import atomic_output, check_paths, commit, discard, temporary_path, write_json
+from .keep import check_boxes, composite_video, keeping
 from .method import Method, windows
 from .registry import make_method, method_settings
 
@@ -110,19 +111,23 @@ def expand_command(command: str, input: str, output: str) -> str:
     return re.sub(r"\{(input|output)\}", lambda m: input if m.group(1) == "input" else output, command)
 
 
-def run_external(command: str, source: str | Path, out: str | Path, fps=None, name: str = "external") -> dict:
+def run_external(command: str, source: str | Path, out: str | Path, fps=None, name: str = "external",
+                 keep=()) -> dict:
     """Run a user's enhancer: ``command`` with ``{input}`` and ``{output}`` filled in.
 
     The command writes a video (any container PyAV reads) to a temporary name; it must have
     the input's frame count and size. A failing command is reported with its exit code and
-    the end of its stderr.
+    the end of its stderr. With ``keep`` boxes (:mod:`.keep`) the input's pixels are put back
+    inside them, so ``out`` is then always FFV1.
     """
     source, out = Path(source), Path(out)
     if "{input}" not in command or "{output}" not in command:
         raise UserError(f"enhance.methods.{name}.command", "must contain {input} and {output}")
     info = probe(source, fps)
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = temporary_path(out)
+    # with boxes to keep, the command's video is read back into the final one (whose writer takes
+    # temporary_path(out) itself), so it gets a name of its own
+    tmp = temporary_path(out.with_name(f"{out.stem}.{name}-raw{out.suffix}") if keep else out)
     cmd = expand_command(command, shlex.quote(str(source)), shlex.quote(str(tmp)))
     t0 = time.perf_counter()
     try:
@@ -136,7 +141,10 @@ def run_external(command: str, source: str | Path, out: str | Path, fps=None, na
         if (got.frame_count, got.width, got.height) != (info.frame_count, info.width, info.height):
             raise UserError(f"method {name}", f"output has {got.frame_count} frames {got.width}x{got.height}, "
                                               f"input {info.frame_count} frames {info.width}x{info.height}")
-        commit(tmp, out)
+        if keep:
+            composite_video(tmp, source, out, keep, fps=fps)
+        else:
+            commit(tmp, out)
     finally:
         discard(tmp)
     seconds = time.perf_counter() - t0
@@ -163,20 +171,29 @@ def _extras(video_path: Path, fps, preview: str | Path | None, stills_dir: str |
 
 def enhance_sequence(name: str, spec: dict, source: str | Path, out: str | Path, stats_path: str | Path,
                      checkpoint: str | None = None, fps=None, preview=None, stills_dir=None,
-                     stills: int = 3, progress: bool = True) -> dict:
-    """Enhance one sequence with the configured method ``name`` and write its stats JSON."""
+                     stills: int = 3, progress: bool = True, keep=None, keep_where: str = "enhance.keep") -> dict:
+    """Enhance one sequence with the configured method ``name`` and write its stats JSON.
+
+    ``keep``: ``[x, y, w, h]`` boxes that the output takes unchanged from the input (burnt-in
+    overlays, :mod:`.keep`); a box outside the frame raises :class:`UserError` naming
+    ``keep_where[i]`` before anything runs.
+    """
     spec = dict(spec)
     if checkpoint is not None:
         spec["checkpoint"] = checkpoint
     check_paths([source, spec.get("checkpoint")], [out, stats_path, preview, stills_dir])
     spec = method_settings(name, spec)
     kind = spec["kind"]
+    boxes = []
+    if keep:
+        info = probe(source, fps)
+        boxes = check_boxes(keep, info.width, info.height, keep_where)
     if kind == "external":
-        stats = run_external(spec["command"], source, out, fps=fps, name=name)
+        stats = run_external(spec["command"], source, out, fps=fps, name=name, keep=boxes)
         _extras(Path(out), fps, preview, stills_dir, stills)
     else:
-        stats = enhance_video(source, out, make_method(name, spec), fps=fps, preview=preview,
+        stats = enhance_video(source, out, keeping(make_method(name, spec), boxes), fps=fps, preview=preview,
                               stills_dir=stills_dir, stills=stills, progress=progress)
-    stats.update(method=name, kind=kind, source=str(source), settings=spec)
+    stats.update(method=name, kind=kind, source=str(source), settings=spec, keep=[list(b) for b in boxes])
     write_json(stats_path, stats)
     return stats

@@ -30,6 +30,11 @@ def render(files: list[str], ctx) -> str:
     body = ['<p class="note">Every evaluation sequence through every method; the videos are in '
             '<code>results/enhanced/{method}/{sequence}.mkv</code> (lossless) with an H.264 preview.</p>',
             table(["method", "kind", "settings", "frames", "frames/s"], rows, left=3)]
+    kept = {q: by[(m, q)].get("keep") for m in methods for q in sequences if (m, q) in by and by[(m, q)].get("keep")}
+    if kept:
+        body.append('<p class="note">Left exactly as recorded by every method (overlay boxes [x, y, w, h], '
+                    '<code>enhance.keep</code>): ' + "; ".join(
+                        f"{esc(q)}: {esc(', '.join(str(b) for b in boxes))}" for q, boxes in kept.items()) + ".</p>")
     body.append(_stills(sequences, methods, by, ctx))
     return section("Enhancement", "".join(body), "enhance")
 
