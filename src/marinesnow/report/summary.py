@@ -22,7 +22,7 @@ from .layout import esc, figure_uri, fmt, img, pyplot, section, table
 COLUMNS = [
     ("dense_points", "dense points (Table I)", "{:,.0f}", +1),
     ("keypoints_per_frame", "keypoints / frame", "{:.0f}", 0),
-    ("matches_inlier_per_pair", "inlier matches / frame", "{:.0f}", +1),
+    ("matches_inlier_per_pair", "inlier matches / pair", "{:.0f}", +1),
     ("sfm_registered_fraction", "SfM registered", "{:.0%}", +1),
     ("psnr", "PSNR (dB)", "{:.2f}", +1),
     ("ssim", "SSIM", "{:.4f}", +1),
