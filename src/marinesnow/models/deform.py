@@ -83,8 +83,8 @@ def deform_conv2d_torch(input, offset, weight, bias=None, stride=1, padding=0, d
     """The pure PyTorch kernel (any device, autograd through ``grid_sample``).
 
     Per offset group, one ``grid_sample`` of the group's channels at all ``kh·kw`` taps, the
-    mask multiplied in, and one matrix product accumulated into a pixel-major ``(B, P, C_out)``
-    result, which is returned as a channels-last ``(B, C_out, H_out, W_out)`` tensor. Compared
+    mask multiplied in, and one matrix product accumulated into a ``(B, C_out, P)`` result,
+    returned as a contiguous ``(B, C_out, H_out, W_out)`` tensor. Compared
     with :func:`deform_conv2d_simple` it never builds the ``(…, 2)`` grid by stacking (the input
     is read transposed, so the offsets' own (Δy, Δx) order is ``grid_sample``'s (x, y) order and
     each grid coordinate is one multiply-add into place, with a cached base), never
@@ -135,14 +135,17 @@ def deform_conv2d_torch(input, offset, weight, bias=None, stride=1, padding=0, d
         return cols
 
     if groups == 1:
-        # out[b, p, o] = bias[o] + Σ_g cols_g[b, (c, k), p] · weight[o, (g, c), k]
+        # out[b, o, p] = bias[o] + Σ_g weight[o, (g, c), k] · cols_g[b, (c, k), p]: a wide GEMM on
+        # the columns as they lie. The pixel-major product (cols transposed on the left, out
+        # (B, P, C_out)) reads them column-major; MKL's AVX2 path (AMD EPYC) took 10x as long
+        # for it (56 vs 5.7 ms at 640x384, 36 -> 8 channels), half of the whole DCN's time.
         w = weight.reshape(cout, G, Cgo * K).unbind(1)
-        out = (bias.to(dt).view(1, 1, cout) if bias is not None else torch.zeros((), device=dev, dtype=dt)
-               ).expand(B, P, cout)
+        out = (bias.to(dt).view(1, cout, 1) if bias is not None else torch.zeros((), device=dev, dtype=dt)
+               ).expand(B, cout, P)
         for g in range(G):
-            cols, wg = columns(g).reshape(B, Cgo * K, P).transpose(1, 2), w[g].t().expand(B, Cgo * K, cout)
-            out = out.baddbmm_(cols, wg) if g and not need_grad else torch.baddbmm(out, cols, wg)
-        return out.view(B, oh, ow, cout).permute(0, 3, 1, 2)
+            cols, wg = columns(g).reshape(B, Cgo * K, P), w[g].expand(B, cout, Cgo * K)
+            out = out.baddbmm_(wg, cols) if g and not need_grad else torch.baddbmm(out, wg, cols)
+        return out.view(B, cout, oh, ow)
     # grouped convolution: all columns, then (B, groups, C/groups · K, P) against
     # (groups, C_out/groups, C/groups · K)
     cols = torch.cat([columns(g) for g in range(G)], dim=1).reshape(B, groups, cg * K, P)
