@@ -192,7 +192,11 @@ def test_ddp_on_two_cpu_processes_matches_one_process_with_the_global_batch(tmp_
     assert all(torch.equal(ddp[k], w0[k]) for k in w0)  # rank 0 wrote the model
     one = load_model(tmp_path / "one" / "model.pt").state_dict()
     worst = max(float((ddp[k] - one[k]).abs().max()) for k in one)
-    assert worst <= 1e-5, worst  # summation order only: 6e-7 measured (lr 1e-3, 4 Adam steps)
+    # summation order only. Adam's first steps move every weight by about lr (1e-3) whatever the
+    # size of its gradient, so the reduction order's noise in the small gradients of the zero-
+    # initialised offset convs shows: 6e-7 measured on an Intel AVX-512 CPU, 2.3e-5 on an AMD
+    # EPYC (MKL's AVX2 path). Training on other pairs moves them by 7.7e-3.
+    assert worst <= 1e-4, worst
     a, b = read_log(tmp_path / "ddp" / "log.csv"), read_log(tmp_path / "one" / "log.csv")
     assert [r["step"] for r in a] == [r["step"] for r in b] == [1, 2, 3, 4]
     assert [r["loss"] for r in a] == pytest.approx([r["loss"] for r in b], rel=1e-5)
