@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import sys
 from fractions import Fraction
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -78,14 +77,6 @@ def test_median_temporal_equals_scipy(t, k):
     win = rng.integers(0, 256, (t, 17, 21, 3), dtype=np.uint8)
     ref = ndi.median_filter(win, size=(t, k, k, 1), mode="nearest")[t // 2]
     assert np.array_equal(baselines.median_temporal(win, k), ref)
-
-
-@pytest.fixture
-def clip(tmp_path) -> Path:
-    frames = rng.integers(0, 256, (7, 30, 42, 3), dtype=np.uint8)
-    path = tmp_path / "in.mkv"
-    video.write_video(path, frames, Fraction(25, 2))
-    return path
 
 
 @pytest.mark.parametrize("name,spec", [("none", {}), ("median_spatial", {"k": 5}),

@@ -6,8 +6,6 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
-from fractions import Fraction
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -22,14 +20,6 @@ from marinesnow.errors import UserError
 
 rng = np.random.default_rng(3)
 BOXES = [[0, 0, 17, 5], [30, 22, 12, 8]]  # two corners of a 42x30 frame, as a timestamp and a depth readout
-
-
-@pytest.fixture
-def clip(tmp_path) -> Path:
-    frames = rng.integers(0, 256, (7, 30, 42, 3), dtype=np.uint8)
-    path = tmp_path / "in.mkv"
-    video.write_video(path, frames, Fraction(25, 2))
-    return path
 
 
 def _inside(h, w, boxes):
