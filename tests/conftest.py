@@ -101,3 +101,14 @@ def chromium() -> str:
             pytest.fail("chromium is not installed (.ci/run installs it with apt-get)")
         pytest.skip("chromium is not installed (apt-get install chromium)")
     return path
+
+
+@pytest.fixture
+def clip(tmp_path) -> Path:
+    """Seven random 42x30 frames at 12.5 fps, as a lossless FFV1 file (the enhancement tests)."""
+    from marinesnow.clips import video
+
+    frames = np.random.default_rng(7).integers(0, 256, (7, 30, 42, 3), dtype=np.uint8)
+    path = tmp_path / "in.mkv"
+    video.write_video(path, frames, Fraction(25, 2))
+    return path

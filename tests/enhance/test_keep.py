@@ -31,14 +31,18 @@ def _inside(h, w, boxes):
     return m
 
 
-def test_keep_mask_equals_the_pixel_loop_reference():
+def test_paste_equals_the_pixel_loop_reference():
     for _ in range(20):
         h, w = rng.integers(5, 40, 2)
         boxes = []
-        for _ in range(rng.integers(0, 4)):
+        for _ in range(rng.integers(0, 4)):  # overlapping ones too
             x, y = rng.integers(0, w), rng.integers(0, h)
             boxes.append((int(x), int(y), int(rng.integers(1, w - x + 1)), int(rng.integers(1, h - y + 1))))
-        assert np.array_equal(ek.keep_mask(boxes, w, h), _inside(h, w, boxes))
+        result, frame = rng.integers(0, 256, (2, h, w, 3), dtype=np.uint8)
+        kept = ek.paste(result, frame, boxes)
+        inside = _inside(h, w, boxes)
+        assert np.array_equal(kept[inside], frame[inside]) and np.array_equal(kept[~inside], result[~inside])
+        assert kept is result if not boxes else not np.shares_memory(kept, result)
 
 
 @pytest.mark.parametrize("name,spec", [("median_spatial", {"k": 5}), ("median_temporal", {"k": 3, "frames": 5})])

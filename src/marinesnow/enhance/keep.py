@@ -50,14 +50,6 @@ def check_boxes(boxes: Sequence[Sequence[int]] | None, width: int, height: int, 
     return out
 
 
-def keep_mask(boxes: Sequence[Box], width: int, height: int) -> np.ndarray:
-    """``(height, width)`` bool, True inside any box."""
-    mask = np.zeros((height, width), bool)
-    for x, y, w, h in boxes:
-        mask[y:y + h, x:x + w] = True
-    return mask
-
-
 def paste(result: np.ndarray, frame: np.ndarray, boxes: Sequence[Box]) -> np.ndarray:
     """``result`` with ``frame``'s pixels inside the boxes (a copy when there are boxes)."""
     if not boxes:
