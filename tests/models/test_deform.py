@@ -1,15 +1,27 @@
 """Modulated deformable convolution: the pure PyTorch kernel against an obvious per-pixel loop,
-its gradients, and (where torchvision imports) torchvision's own kernel."""
+its gradients, and (where torchvision imports) torchvision's own kernel; then the compiled CPU
+kernel (models/dcn_cpu.cpp via models/native.py) against the same references and the pure
+PyTorch kernel's autograd, on every layout and size path it has (SSE channel vectors for 2 and 4
+channels per offset group, the generic loop otherwise; AVX2 blocks of eight pixels and the
+scalar rest of a row; NCHW, channels-last and strided inputs; one thread and several), and its
+build and fallback. Those are skipped where no C++ compiler builds it, except in CI (CI=true),
+where that is a failure."""
 
 from __future__ import annotations
+
+import os
+import subprocess
+import sys
 
 import pytest
 import torch
 import torch.nn.functional as F
 
+from marinesnow.models import deform, native
 from marinesnow.models.deform import (
     ModulatedDeformConv2d,
     deform_conv2d_loop,
+    deform_conv2d_native,
     deform_conv2d_simple,
     deform_conv2d_torch,
 )
@@ -146,3 +158,169 @@ def test_module_equals_loop_reference_with_learned_offsets():
         for fmt in (torch.contiguous_format, torch.channels_last):
             got = m(x.contiguous(memory_format=fmt), guide.contiguous(memory_format=fmt))
             assert rel(got, want) <= 1e-5
+
+
+# --------------------------------------------------------------------------- the native kernel
+
+
+@pytest.fixture(scope="module")
+def kernel():
+    lib = native.library()
+    if lib is None:
+        why = f"the native deformable kernel did not build: {native.problem()}"
+        if os.environ.get("CI"):
+            pytest.fail(f"CI must test the native kernel, but {why}")
+        pytest.skip(why)
+    return lib
+
+
+# CASES (tiny images: the scalar rest of a row only) plus rows long enough for AVX2 blocks, and
+# 1, 2, 3, 4, 8 and 16 channels per offset group
+NATIVE_CASES = CASES + [
+    dict(B=1, C=8, G=2, H=3, W=21, cout=3),                # 4 per group (SSE), 2 blocks + 5
+    dict(B=1, C=16, G=8, H=3, W=17, cout=2, spread=4.0),   # 2 per group (the paper preset)
+    dict(B=1, C=8, G=1, H=3, W=16, cout=2),                # 8 per group, whole blocks only
+    dict(B=1, C=16, G=1, H=3, W=9, cout=2, stride=2, padding=2, dilation=2),
+    dict(B=1, C=6, G=2, H=4, W=11, cout=2),                # 3 per group: the generic loop
+]
+
+
+@pytest.mark.parametrize("i", range(len(NATIVE_CASES)))
+def test_native_kernel_equals_per_pixel_loop(kernel, i):
+    x, off, w, b, mask, kw = case(200 + i, **NATIVE_CASES[i])
+    for m, bias in ((mask, b), (None, None)):  # DCNv2 with a bias, DCNv1 without
+        want = deform_conv2d_loop(x, off, w, bias, mask=m, **kw)
+        got = deform_conv2d_native(x, off, w, bias, mask=m, **kw)
+        assert got.shape == want.shape
+        assert rel(got, want) <= 1e-5, m is None
+        with torch.no_grad():  # the reused column buffer
+            assert rel(deform_conv2d_native(x, off, w, bias, mask=m, **kw), want) <= 1e-5
+
+
+@pytest.mark.parametrize("i", [0, 2, 3, 6, 9, 10, 13])
+def test_native_gradients_match_finite_differences(kernel, i):
+    spec = dict(NATIVE_CASES[i])
+    spec.update(B=1, H=min(spec.get("H", 5), 4), W=min(spec.get("W", 6), 9), cout=2, spread=min(spec.get("spread", 2.5), 1.6))
+    x, off, w, b, mask, kw = case(300 + i, dtype=torch.float64, **spec)
+    args = [t.requires_grad_() for t in (x, off, w, b, mask)]
+    assert torch.autograd.gradcheck(lambda x, o, w, b, m: deform_conv2d_native(x, o, w, b, mask=m, **kw), args,
+                                    eps=1e-6, atol=1e-5)
+    assert torch.autograd.gradcheck(lambda x, o, w: deform_conv2d_native(x, o, w, **kw), args[:3], eps=1e-6, atol=1e-5)
+
+
+@pytest.mark.parametrize("i", range(len(NATIVE_CASES)))
+def test_native_float32_gradients_equal_the_torch_kernels(kernel, i):
+    # float32 runs the SSE/AVX2 code (float64 the generic one): its gradients against autograd
+    # through grid_sample
+    x, off, w, b, mask, kw = case(400 + i, **NATIVE_CASES[i])
+    a1 = [t.clone().requires_grad_() for t in (x, off, w, b, mask)]
+    a2 = [t.clone().requires_grad_() for t in (x, off, w, b, mask)]
+    y1 = deform_conv2d_native(*a1[:4], mask=a1[4], **kw)
+    y2 = deform_conv2d_torch(*a2[:4], mask=a2[4], **kw)
+    gy = torch.randn(y1.shape, generator=torch.Generator().manual_seed(i))
+    g1 = torch.autograd.grad((y1 * gy).sum(), a1)
+    g2 = torch.autograd.grad((y2 * gy).sum(), a2)
+    for name, p, q in zip(("input", "offset", "weight", "bias", "mask"), g1, g2):
+        assert rel(p, q) <= 1e-4, name
+
+
+def test_native_reads_channels_last_and_strided_inputs_and_returns_their_gradients(kernel):
+    x, off, w, b, mask, kw = case(7, B=3, C=8, G=2, H=6, W=17)
+    want = deform_conv2d_loop(x, off, w, b, mask=mask, **kw)
+    wide = torch.randn(3, 12, 6, 17)
+    wide[:, 2:10] = x
+    views = {
+        "channels-last": lambda leaf: leaf.contiguous(memory_format=torch.channels_last),
+        "channel slice": lambda leaf: torch.cat([wide[:, :2], leaf, wide[:, 10:]], dim=1)[:, 2:10],
+        "batch slice": lambda leaf: torch.stack([leaf, torch.zeros_like(leaf)], dim=1)[:, 0],
+        "columns outer": lambda leaf: leaf.transpose(2, 3).contiguous().transpose(2, 3),
+    }
+    gy = torch.randn(want.shape, generator=torch.Generator().manual_seed(1))
+    ref = x.clone().requires_grad_()
+    (gref,) = torch.autograd.grad((deform_conv2d_torch(ref, off, w, b, mask=mask, **kw) * gy).sum(), [ref])
+    for name, view in views.items():
+        leaf = x.clone().requires_grad_()
+        inp = view(leaf)
+        assert not inp.is_contiguous(), name
+        got = deform_conv2d_native(inp, off, w, b, mask=mask, **kw)
+        assert rel(got, want) <= 1e-5, name
+        (gx,) = torch.autograd.grad((got * gy).sum(), [leaf])
+        assert rel(gx, gref) <= 1e-4, name
+
+
+@pytest.mark.parametrize("B", [1, 3])
+def test_native_threads_give_the_same_bits_as_one(kernel, B):
+    # rows of taps (forward) and batch items or (item, group) pairs (backward) are split between
+    # threads; each element is still summed in one order by one thread
+    x, off, w, b, mask, kw = case(11, B=B, C=8, G=2, H=9, W=23)
+
+    def run():
+        a = [t.clone().requires_grad_() for t in (x, off, mask)]
+        y = deform_conv2d_native(a[0], a[1], w, b, mask=a[2], **kw)
+        return (y, *torch.autograd.grad(y.square().sum(), a))
+
+    one = run()
+    torch.set_num_threads(2)
+    try:
+        two = run()
+    finally:
+        torch.set_num_threads(1)
+    for p, q in zip(one, two):
+        assert torch.equal(p, q)
+
+
+def test_non_finite_offsets_read_zero(kernel):
+    # a NaN or infinite offset is a sample outside the image: zero, and zero gradients there
+    x, off, w, b, mask, kw = case(5, C=4, G=1, H=5, W=11)
+    off = off.clone()
+    off[0, 0, 2, 3], off[0, 3, 1, 1], off[1, 5, 0, 0] = float("nan"), float("inf"), -float("inf")
+    clean = off.clone()
+    clean[0, 0, 2, 3], clean[0, 3, 1, 1], clean[1, 5, 0, 0] = 100.0, 100.0, -100.0  # far outside: zero
+    a = off.clone().requires_grad_()
+    got = deform_conv2d_native(x, a, w, b, mask=mask, **kw)
+    assert torch.isfinite(got).all()
+    assert rel(got, deform_conv2d_loop(x, clean, w, b, mask=mask, **kw)) <= 1e-5
+    (g,) = torch.autograd.grad(got.sum(), [a])
+    assert torch.isfinite(g).all() and g[0, 0, 2, 3] == 0 and g[0, 1, 2, 3] == 0
+
+
+def test_module_uses_the_native_kernel_and_equals_the_torch_one(kernel, monkeypatch):
+    assert deform.backend() in ("native", "torchvision")
+    torch.manual_seed(3)
+    m = ModulatedDeformConv2d(8, 8, deformable_groups=2)
+    with torch.no_grad():
+        m.conv_offset.weight.normal_(0, 0.3)
+        m.conv_offset.bias.normal_(0, 1.0)
+    x, guide = torch.randn(2, 8, 11, 19), torch.randn(2, 8, 11, 19)
+    with torch.no_grad():
+        fast = m(x, guide)
+        monkeypatch.setattr(deform, "_native_ok", lambda *t: False)
+        slow = m(x, guide)
+    assert rel(fast, slow) <= 1e-5
+
+
+def test_build_is_cached_by_source_and_a_broken_compiler_is_one_line(kernel, tmp_path, monkeypatch):
+    lib = native.build(tmp_path / "cache")
+    assert lib.is_file() and native.build(tmp_path / "cache") == lib  # built once
+    assert [p.name for p in (tmp_path / "cache").iterdir()] == [lib.name]  # no temporary left
+    monkeypatch.setenv("CXX", str(tmp_path / "cxx"))
+    (tmp_path / "cxx").write_text("#!/bin/sh\necho 'cxx: error: no space left on device' >&2\nexit 1\n")
+    (tmp_path / "cxx").chmod(0o755)
+    with pytest.raises(RuntimeError, match=r"^cxx failed on dcn_cpu\.cpp scan_cpu\.cpp: cxx: error: no space left on device$"):
+        native.build(tmp_path / "other")
+    assert list((tmp_path / "other").iterdir()) == []  # nothing half-written
+
+
+def test_without_the_kernel_the_model_falls_back_to_pure_pytorch(tmp_path):
+    # a process that cannot build it (no compiler on PATH, an empty cache) says why and runs
+    code = ("from marinesnow.models import deform, native; import torch; "
+            "m = deform.ModulatedDeformConv2d(4, 4, deformable_groups=2); "
+            "y = m(torch.randn(1, 4, 5, 6), torch.randn(1, 4, 5, 6)); "
+            "print(deform.backend(), y.shape[1], native.problem())")
+    env = dict(os.environ, PATH=str(tmp_path), MARINESNOW_NATIVE_CACHE=str(tmp_path / "c"), CXX="")
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split(None, 2) == ["torch", "4", "no C++ compiler (set CXX, or install g++)\n"]
+    env = dict(os.environ, MARINESNOW_NATIVE="0")
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
+    assert out.stdout.split(None, 2)[0] == "torch" and "MARINESNOW_NATIVE=0" in out.stdout

@@ -1,15 +1,22 @@
-"""The selective-scan back ends against the sequential reference: outputs, gradients, safety."""
+"""The selective-scan back ends against the sequential reference: outputs, gradients, safety.
+
+The native (compiled, forward-only) back end's tests skip where no C++ compiler builds it,
+except in CI (CI=true), where that is a failure."""
 
 from __future__ import annotations
+
+import os
 
 import pytest
 import torch
 
+from marinesnow.models import native
 from marinesnow.models.scan import (
     available_backends,
     default_chunk,
     selective_scan,
     selective_scan_chunked,
+    selective_scan_native,
     selective_scan_reference,
 )
 
@@ -144,3 +151,90 @@ def test_mamba_ssm_equals_reference():  # runs on a GPU machine with mamba_ssm i
     assert rel(out, ref) <= 1e-4
     for x, y in zip(out_g, ref_g):
         assert rel(x, y) <= 1e-3
+
+
+# --------------------------------------------------------------------------- native
+
+
+@pytest.fixture(scope="module")
+def kernel():
+    if native.library() is None:
+        why = f"the native kernels did not build: {native.problem()}"
+        if os.environ.get("CI"):
+            pytest.fail(f"CI must test the native scan, but {why}")
+        pytest.skip(why)
+
+
+def _forward(fn, ops, softplus=True):
+    with torch.no_grad():
+        return fn(ops["u"], ops["delta"], ops["A"], ops["B"], ops["C"], ops["D"], ops["z"], ops["delta_bias"],
+                  softplus, True)
+
+
+# CASES (n from 1 to 8: the scalar states loop, and AVX2 at n = 8) plus the model's n = 16 and 24
+NATIVE_CASES = [c[:5] + (c[6],) for c in CASES] + [(2, 8, 45, 16, 4, 100), (1, 6, 33, 24, 2, 101), (1, 4, 17, 16, 1, 102)]
+
+
+@pytest.mark.parametrize("b,d,L,n,g,seed", NATIVE_CASES)
+def test_native_equals_reference_outputs_and_last_state(kernel, b, d, L, n, g, seed):
+    opts = dict(D=seed % 2 == 0, z=seed % 3 != 0, bias=seed % 4 != 1, grouped=seed % 5 != 0 or g == 1)
+    if not opts["grouped"]:
+        g = 1
+    ops = operands(torch.Generator().manual_seed(seed), b, d, L, n, g, **opts)
+    softplus = seed % 6 != 5
+    ref, ref_h = _forward(selective_scan_reference, ops, softplus)
+    out, out_h = _forward(selective_scan_native, ops, softplus)
+    assert out.shape == ref.shape == (b, d, L) and out_h.shape == ref_h.shape == (b, d, n)
+    assert rel(out, ref) <= 1e-5 and rel(out_h, ref_h) <= 1e-5
+
+
+def test_native_at_the_models_length_with_mixed_groups_and_two_threads(kernel):
+    ops = operands(torch.Generator().manual_seed(9), 2, 8, 3000, 16, 4)
+    ops["C"] = ops["C"][:, :2].detach().clone().requires_grad_()  # C with fewer groups than B
+    ref, ref_h = _forward(selective_scan_reference, ops)
+    one, one_h = _forward(selective_scan_native, ops)
+    torch.set_num_threads(2)
+    try:
+        two, two_h = _forward(selective_scan_native, ops)
+    finally:
+        torch.set_num_threads(1)
+    assert rel(one, ref) <= 1e-5 and rel(one_h, ref_h) <= 1e-5
+    assert torch.equal(one, two) and torch.equal(one_h, two_h)  # channels split between threads
+
+
+def test_native_is_finite_where_the_decay_underflows(kernel):
+    ops = operands(torch.Generator().manual_seed(5), 1, 4, 256, 16, 2, delta_scale=0.0)
+    with torch.no_grad():
+        ops["delta"].fill_(30.0)
+        ops["A"].copy_(-torch.arange(1, 17).float().repeat(4, 1))
+    ref, _ = _forward(selective_scan_reference, ops)
+    out, _ = _forward(selective_scan_native, ops)
+    assert torch.isfinite(out).all() and rel(out, ref) <= 1e-5
+
+
+def test_auto_takes_native_for_inference_and_chunked_for_training(kernel):
+    ops = operands(torch.Generator().manual_seed(4), 1, 4, 40, 16, 2)
+    args = [ops[k] for k in ("u", "delta", "A", "B", "C", "D", "z", "delta_bias")]
+    assert "native" in available_backends("cpu")
+    with torch.no_grad():
+        assert torch.equal(selective_scan(*args, True, backend="auto"), selective_scan(*args, True, backend="native"))
+    with pytest.raises(RuntimeError, match="no backward"):
+        selective_scan(*args, True, backend="native")
+    y = selective_scan(*args, True, backend="auto")  # autograd wanted: the chunked back end
+    (g,) = torch.autograd.grad(y.sum(), [ops["u"]])
+    ref = selective_scan_reference(*args, True)
+    (gr,) = torch.autograd.grad(ref.sum(), [ops["u"]])
+    assert rel(g, gr) <= 1e-5
+
+
+def test_ss2d_block_gives_the_same_output_with_either_cpu_back_end(kernel):
+    from marinesnow.models.ss2d import SS2D
+
+    torch.manual_seed(0)
+    m = SS2D(8, d_state=16).eval()
+    x = torch.randn(2, 12, 10, 8)
+    with torch.no_grad():
+        fast = m(x)
+        m.scan_backend = "chunked"
+        slow = m(x)
+    assert rel(fast, slow) <= 1e-5

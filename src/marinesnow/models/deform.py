@@ -21,13 +21,17 @@ runs wherever torch does, with the same weights.
 
 from __future__ import annotations
 
+import ctypes
 import functools
 import math
+import threading
 
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
 from torch.nn.modules.utils import _pair
+
+from . import native
 
 
 def _torchvision_deform_conv2d():
@@ -41,16 +45,115 @@ def _torchvision_deform_conv2d():
 _TV = _torchvision_deform_conv2d()
 
 
-def backend() -> str:
-    """``"torchvision"`` or ``"torch"``: which kernel :func:`deform_conv2d` uses."""
-    return "torchvision" if _TV is not None else "torch"
+def backend(device: str = "cpu") -> str:
+    """Which kernel :func:`deform_conv2d` uses on ``device``: ``"torchvision"`` where
+    torchvision imports, else on the CPU ``"native"`` (the compiled sampler of
+    :mod:`marinesnow.models.native`) where it builds, else ``"torch"`` (pure PyTorch)."""
+    if _TV is not None:
+        return "torchvision"
+    if torch.device(device).type == "cpu" and native.library() is not None:
+        return "native"
+    return "torch"
 
 
 def deform_conv2d(input, offset, weight, bias=None, stride=1, padding=0, dilation=1, mask=None):
     """Deformable convolution v1/v2 (see the module docstring)."""
     if _TV is not None:
         return _TV(input, offset, weight, bias=bias, stride=stride, padding=padding, dilation=dilation, mask=mask)
+    if _native_ok(input, offset, weight, bias, mask):
+        return deform_conv2d_native(input, offset, weight, bias, stride, padding, dilation, mask)
     return deform_conv2d_torch(input, offset, weight, bias, stride, padding, dilation, mask)
+
+
+def _native_ok(*tensors) -> bool:
+    ts = [t for t in tensors if t is not None]
+    dt = ts[0].dtype
+    return (dt in _NATIVE_DTYPES and all(t.device.type == "cpu" and t.dtype == dt for t in ts)
+            and native.library() is not None)
+
+
+_NATIVE_DTYPES = {torch.float32: "f32", torch.float64: "f64"}
+
+
+class _SampleColumns(torch.autograd.Function):
+    """``(input, offset, mask)`` → the masked samples ``(B, C·K, P)`` (row ``c·K + k``), with the
+    compiled kernel both ways; first-order gradients only. ``input`` in any memory order
+    (channels-last is read without a copy of its own), ``offset`` and ``mask`` contiguous."""
+
+    @staticmethod
+    def forward(ctx, input, offset, mask, dims, scratch=False):
+        lib, dt = native.library(), _NATIVE_DTYPES[input.dtype]
+        B, C, K, P = dims[0], dims[1], dims[5] * dims[6], dims[13] * dims[14]
+        cols = _scratch((B, C * K, P), input.dtype) if scratch else torch.empty((B, C * K, P), dtype=input.dtype)
+        getattr(lib, f"ms_dcn_forward_{dt}")(_i64(dims), input.data_ptr(), _i64(input.stride()), offset.data_ptr(),
+                                             None if mask is None else mask.data_ptr(), cols.data_ptr(),
+                                             torch.get_num_threads())
+        ctx.save_for_backward(input, offset, mask)
+        ctx.dims = dims
+        return cols
+
+    @staticmethod
+    @torch.autograd.function.once_differentiable
+    def backward(ctx, gcols):
+        input, offset, mask = ctx.saved_tensors
+        lib, dt = native.library(), _NATIVE_DTYPES[input.dtype]
+        gcols = gcols.contiguous()
+        gx = torch.empty_like(input)
+        goff = torch.empty_like(offset)
+        gmask = None if mask is None else torch.empty_like(mask)
+        getattr(lib, f"ms_dcn_backward_{dt}")(_i64(ctx.dims), input.data_ptr(), _i64(input.stride()), offset.data_ptr(),
+                                              None if mask is None else mask.data_ptr(), gcols.data_ptr(),
+                                              gx.data_ptr(), _i64(gx.stride()), goff.data_ptr(),
+                                              None if gmask is None else gmask.data_ptr(), torch.get_num_threads())
+        return gx, goff, gmask, None, None
+
+
+_SCRATCH = threading.local()
+
+
+def _scratch(shape, dtype) -> torch.Tensor:
+    """A buffer of the calling thread, reused from call to call, for columns that live only
+    within one :func:`deform_conv2d_native` call (no autograd): ~66 MB for a 640×360 tile of
+    the tiny preset, which allocated afresh was paid for in page faults each call (half the
+    sampling's time on this machine's VM)."""
+    n = math.prod(shape)
+    buf = getattr(_SCRATCH, "buf", None)
+    if buf is None or buf.dtype != dtype or buf.numel() < n:
+        _SCRATCH.buf = buf = None  # free the old one first
+        _SCRATCH.buf = buf = torch.empty(n, dtype=dtype)
+    return buf[:n].view(shape)
+
+
+def _i64(values):
+    return (ctypes.c_int64 * len(values))(*values)
+
+
+def deform_conv2d_native(input, offset, weight, bias=None, stride=1, padding=0, dilation=1, mask=None):
+    """The compiled CPU kernel: the samples from :mod:`marinesnow.models.native` (bilinear
+    weights computed once per tap for all of a group's channels, no grid), then the same wide
+    GEMM as :func:`deform_conv2d_torch`. float32/float64 CPU tensors; autograd to first order.
+    Raises RuntimeError when the kernel could not be built (:func:`native.problem`)."""
+    (sh, sw), (ph, pw), (dh, dw), (B, C, H, W), (cout, cg, kh, kw), K, groups, (oh, ow), G = _geometry(
+        input, offset, weight, mask, stride, padding, dilation)
+    if native.library() is None:
+        raise RuntimeError(f"the native deformable kernel is unavailable: {native.problem()}")
+    dt = input.dtype
+    x, off = input, offset.to(dt).contiguous()
+    m = None if mask is None else mask.to(dt).contiguous()
+    dims = (B, C, H, W, G, kh, kw, sh, sw, ph, pw, dh, dw, oh, ow)
+    # without autograd the columns die in this call: a reused buffer (see _scratch)
+    scratch = not (torch.is_grad_enabled() and any(t is not None and t.requires_grad for t in (input, offset, weight, bias, mask)))
+    cols = _SampleColumns.apply(x, off, m, dims, scratch)  # (B, C·K, P)
+    P = oh * ow
+    if groups == 1:
+        w = weight.reshape(1, cout, C * K).expand(B, cout, C * K)
+        out = torch.bmm(w, cols) if bias is None else torch.baddbmm(bias.to(dt).view(1, cout, 1).expand(B, cout, P), w, cols)
+        return out.view(B, cout, oh, ow)
+    out = torch.matmul(weight.reshape(groups, cout // groups, cg * K), cols.view(B, groups, cg * K, P))
+    out = out.reshape(B, cout, oh, ow)
+    if bias is not None:
+        out = out + bias.view(1, -1, 1, 1)
+    return out
 
 
 def _out_size(size, k, s, p, d):

@@ -33,22 +33,30 @@ Back ends (:func:`selective_scan` ``backend=``):
   e^88. (Not the SSD / Mamba-2 form, a T×T matrix per chunk: that needs one decay per
   channel, and S6's ``A`` is ``(d, n)``, so it would cost T times the work of the
   recurrence per state element.)
+* ``native`` — the recurrence compiled for the CPU (``scan_cpu.cpp``, see
+  :mod:`marinesnow.models.native`; eight states per AVX2 vector with a vectorised exp),
+  forward only: for inference (no autograd), on CPU tensors, where the kernel builds. A tenth
+  of the chunked back end's time or less in the model's enhancement.
 * ``mamba_ssm`` — mamba_ssm's fused CUDA kernel, when it is importable and the tensors are
   on a GPU.
-* ``auto`` — ``mamba_ssm`` where it can run, else ``chunked``.
+* ``auto`` — ``mamba_ssm`` where it can run; else ``native`` where it can (CPU, no
+  autograd); else ``chunked``.
 """
 
 from __future__ import annotations
 
+import ctypes
+
 import torch
 import torch.nn.functional as F
 
+from . import native
 from .scan_chunked import _check, _delta, _groups, default_chunk, selective_scan_chunked
 
 __all__ = ["BACKENDS", "available_backends", "default_chunk", "selective_scan", "selective_scan_chunked",
-           "selective_scan_reference"]
+           "selective_scan_native", "selective_scan_reference"]
 
-BACKENDS = ("reference", "chunked", "mamba_ssm")
+BACKENDS = ("reference", "chunked", "native", "mamba_ssm")
 
 
 def _mamba_ssm_fn():
@@ -62,6 +70,8 @@ def _mamba_ssm_fn():
 def available_backends(device: str | torch.device = "cpu") -> list[str]:
     """The back ends that can run on ``device``."""
     out = ["reference", "chunked"]
+    if torch.device(device).type == "cpu" and native.library() is not None:
+        out.append("native")
     if torch.device(device).type == "cuda" and _mamba_ssm_fn() is not None:
         out.append("mamba_ssm")
     return out
@@ -74,7 +84,12 @@ def selective_scan(u, delta, A, B, C, D=None, z=None, delta_bias=None, delta_sof
     ``chunk``: positions per chunk for the ``chunked`` back end (default: :func:`default_chunk`).
     """
     if backend == "auto":
-        backend = "mamba_ssm" if u.is_cuda and _mamba_ssm_fn() is not None else "chunked"
+        if u.is_cuda:
+            backend = "mamba_ssm" if _mamba_ssm_fn() is not None else "chunked"
+        else:
+            backend = "native" if _native_can_run(u, delta, A, B, C, D, z, delta_bias) else "chunked"
+    if backend == "native":
+        return selective_scan_native(u, delta, A, B, C, D, z, delta_bias, delta_softplus, return_last_state)
     if backend == "reference":
         return selective_scan_reference(u, delta, A, B, C, D, z, delta_bias, delta_softplus, return_last_state)
     if backend == "chunked":
@@ -88,6 +103,48 @@ def selective_scan(u, delta, A, B, C, D=None, z=None, delta_bias=None, delta_sof
                   None if D is None else D.contiguous(), None if z is None else z.contiguous(),
                   None if delta_bias is None else delta_bias.contiguous(), delta_softplus, return_last_state)
     raise ValueError(f"unknown selective-scan back end {backend!r}; choose one of {BACKENDS + ('auto',)}")
+
+
+# --------------------------------------------------------------------------- native
+
+
+def _native_can_run(*tensors) -> bool:
+    ts = [t for t in tensors if t is not None]
+    grad = torch.is_grad_enabled() and any(t.requires_grad for t in ts)
+    return not grad and all(t.device.type == "cpu" for t in ts) and native.library() is not None
+
+
+def selective_scan_native(u, delta, A, B, C, D=None, z=None, delta_bias=None, delta_softplus=False,
+                          return_last_state=False):
+    """The compiled CPU recurrence (float32), forward only; RuntimeError where it cannot run
+    (autograd wanted, a non-CPU tensor, or the kernel not built: :func:`native.problem`)."""
+    b, d, L, n = _check(u, delta, A, B, C)
+    ts = [t for t in (u, delta, A, B, C, D, z, delta_bias) if t is not None]
+    if torch.is_grad_enabled() and any(t.requires_grad for t in ts):
+        raise RuntimeError("the native selective scan has no backward: use the chunked back end for training")
+    if any(t.device.type != "cpu" for t in ts):
+        raise RuntimeError("the native selective scan runs on CPU tensors")
+    lib = native.library()
+    if lib is None:
+        raise RuntimeError(f"the native selective scan is unavailable: {native.problem()}")
+    dt = _delta(delta.detach(), None if delta_bias is None else delta_bias.detach(), delta_softplus)  # vectorised here
+    f32 = [None if t is None else t.detach().float().contiguous() for t in (u, dt, A, D, z)]
+    Bt, Ct = (_groups(M).detach().float().transpose(-1, -2).contiguous() for M in (B, C))  # (b, g, L, n)
+    g = Bt.shape[1]
+    if Ct.shape[1] != g:  # one group count for both: repeat the coarser one
+        g = max(g, Ct.shape[1])
+        Bt, Ct = (M.repeat_interleave(g // M.shape[1], dim=1) for M in (Bt, Ct))
+    out = torch.empty((b, d, L), dtype=torch.float32)
+    last = torch.empty((b, d, n), dtype=torch.float32)
+    ptr = [None if t is None else t.data_ptr() for t in f32]
+    dims = (ctypes.c_int64 * 5)(b, d, L, n, g)
+    if L:
+        lib.ms_scan_forward_f32(dims, ptr[0], ptr[1], ptr[2], Bt.data_ptr(), Ct.data_ptr(), ptr[3], ptr[4],
+                                out.data_ptr(), last.data_ptr(), torch.get_num_threads())
+    else:
+        last.zero_()
+    out = out.to(u.dtype)
+    return (out, last) if return_last_state else out
 
 
 # --------------------------------------------------------------------------- reference
