@@ -1,6 +1,6 @@
 """The selective-scan back ends against the sequential reference: outputs, gradients, safety.
 
-The native (compiled, forward-only) back end's tests skip where no C++ compiler builds it,
+The native (compiled) back end's tests skip where no C++ compiler builds it,
 except in CI (CI=true), where that is a failure."""
 
 from __future__ import annotations
@@ -212,19 +212,48 @@ def test_native_is_finite_where_the_decay_underflows(kernel):
     assert torch.isfinite(out).all() and rel(out, ref) <= 1e-5
 
 
-def test_auto_takes_native_for_inference_and_chunked_for_training(kernel):
+@pytest.mark.parametrize("b,d,L,n,g,seed", NATIVE_CASES)
+def test_native_gradients_equal_the_references(kernel, b, d, L, n, g, seed):
+    opts = dict(D=seed % 2 == 0, z=seed % 3 != 0, bias=seed % 4 != 1, grouped=seed % 5 != 0 or g == 1)
+    if not opts["grouped"]:
+        g = 1
+    ops = operands(torch.Generator().manual_seed(seed), b, d, L, n, g, **opts)
+    softplus = seed % 6 != 5
+    ref, ref_g = run(selective_scan_reference, ops, softplus)
+    out, out_g = run(selective_scan_native, ops, softplus)
+    assert rel(out, ref) <= 1e-5
+    for name, x, y in zip([k for k, v in ops.items() if v is not None], out_g, ref_g):
+        assert x.shape == y.shape
+        assert rel(x, y) <= 1e-5, name
+
+
+def test_native_gradients_at_length_with_mixed_groups_and_two_threads(kernel):
+    # groups (which own B's and C's gradients) are split between threads: the same bits
+    ops = operands(torch.Generator().manual_seed(8), 2, 8, 500, 16, 4)
+    ops["C"] = ops["C"][:, :2].detach().clone().requires_grad_()
+    ref, ref_g = run(selective_scan_reference, ops)
+    one, one_g = run(selective_scan_native, ops)
+    torch.set_num_threads(2)
+    try:
+        two, two_g = run(selective_scan_native, ops)
+    finally:
+        torch.set_num_threads(1)
+    for x, y, w in zip(one_g, ref_g, two_g):
+        assert rel(x, y) <= 1e-5 and torch.equal(x, w)
+
+
+def test_auto_takes_native_on_the_cpu_but_chunked_for_a_last_state_with_gradients(kernel):
     ops = operands(torch.Generator().manual_seed(4), 1, 4, 40, 16, 2)
     args = [ops[k] for k in ("u", "delta", "A", "B", "C", "D", "z", "delta_bias")]
     assert "native" in available_backends("cpu")
     with torch.no_grad():
         assert torch.equal(selective_scan(*args, True, backend="auto"), selective_scan(*args, True, backend="native"))
-    with pytest.raises(RuntimeError, match="no backward"):
-        selective_scan(*args, True, backend="native")
-    y = selective_scan(*args, True, backend="auto")  # autograd wanted: the chunked back end
-    (g,) = torch.autograd.grad(y.sum(), [ops["u"]])
-    ref = selective_scan_reference(*args, True)
-    (gr,) = torch.autograd.grad(ref.sum(), [ops["u"]])
-    assert rel(g, gr) <= 1e-5
+    y = selective_scan(*args, True, backend="auto")
+    assert torch.equal(y, selective_scan(*args, True, backend="native"))
+    y, h = selective_scan(*args, True, True, backend="auto")  # the chunked one: its state has a gradient
+    assert h.requires_grad
+    y, h = selective_scan(*args, True, True, backend="native")  # the native one gives it without
+    assert not h.requires_grad and rel(h, selective_scan_reference(*args, True, True)[1]) <= 1e-5
 
 
 def test_ss2d_block_gives_the_same_output_with_either_cpu_back_end(kernel):

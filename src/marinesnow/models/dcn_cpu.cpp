@@ -95,7 +95,7 @@ template <bool Grads>
 __attribute__((target("avx2,fma"))) int64_t locate_avx2(const Geometry& g, const Pad& pd, float by, float bx,
                                                         const float* dy, const float* dx, const float* mrow,
                                                         Row<float>& r) {
-  const __m256 one = _mm256_set1_ps(1.f), zero = _mm256_setzero_ps(), minus1 = _mm256_set1_ps(-1.f);
+  const __m256 one = _mm256_set1_ps(1.f), minus1 = _mm256_set1_ps(-1.f);
   const __m256 Hf = _mm256_set1_ps(float(g.H)), Wf = _mm256_set1_ps(float(g.W)), sw = _mm256_set1_ps(float(g.sw));
   const __m256 lane = _mm256_setr_ps(0, 1, 2, 3, 4, 5, 6, 7);
   const __m256i rowstride = _mm256_set1_epi32(int32_t(pd.row())), cstride = _mm256_set1_epi32(int32_t(pd.C));

@@ -1,5 +1,5 @@
 """The compiled CPU kernels: the deformable convolution's sampling (``dcn_cpu.cpp``) and the
-selective scan's forward (``scan_cpu.cpp``), one shared library.
+selective scan (``scan_cpu.cpp``), forward and backward, one shared library.
 
 Built on first use with the system's C++ compiler (``$CXX``, else ``c++``/``g++``; about two
 seconds, no PyTorch headers) into a per-user cache, ``$MARINESNOW_NATIVE_CACHE`` or
@@ -32,7 +32,7 @@ HEADERS = [HERE / "native_parallel.h"]
 # the name's hash tells the two builds apart; the source also checks the CPU before its own AVX2 code.
 FLAGS = ["-O3", "-std=c++17", "-shared", "-fPIC", "-pthread", "-fno-math-errno"]
 AVX2_FLAGS = ["-mavx2", "-mfma"]
-VERSION = {"ms_dcn_version": 2, "ms_scan_version": 1}  # of the sources this module drives
+VERSION = {"ms_dcn_version": 2, "ms_scan_version": 2}  # of the sources this module drives
 
 _problem: str | None = None
 
@@ -110,6 +110,8 @@ def _declare(lib: ctypes.CDLL) -> ctypes.CDLL:
         b.argtypes, b.restype = [i64p, p, i64p, p, p, p, p, i64p, p, p, i], None
     f = lib.ms_scan_forward_f32
     f.argtypes, f.restype = [i64p, p, p, p, p, p, p, p, p, p, i], None
+    f = lib.ms_scan_backward_f32
+    f.argtypes, f.restype = [i64p, p, p, p, p, p, p, p, p, p, p, p, i], None
     for name, want in VERSION.items():
         getattr(lib, name).restype = ctypes.c_int
         if getattr(lib, name)() != want:

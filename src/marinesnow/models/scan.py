@@ -34,13 +34,14 @@ Back ends (:func:`selective_scan` ``backend=``):
   channel, and S6's ``A`` is ``(d, n)``, so it would cost T times the work of the
   recurrence per state element.)
 * ``native`` — the recurrence compiled for the CPU (``scan_cpu.cpp``, see
-  :mod:`marinesnow.models.native`; eight states per AVX2 vector with a vectorised exp),
-  forward only: for inference (no autograd), on CPU tensors, where the kernel builds. A tenth
-  of the chunked back end's time or less in the model's enhancement.
+  :mod:`marinesnow.models.native`; eight states per AVX2 vector with a vectorised exp), on
+  CPU tensors, where the kernel builds. With autograd its backward recomputes each channel's
+  states and runs the reverse recurrence (D, z and Δ's bias and softplus stay in autograd
+  around it); ``return_last_state`` then gives the state without a gradient.
 * ``mamba_ssm`` — mamba_ssm's fused CUDA kernel, when it is importable and the tensors are
   on a GPU.
-* ``auto`` — ``mamba_ssm`` where it can run; else ``native`` where it can (CPU, no
-  autograd); else ``chunked``.
+* ``auto`` — ``mamba_ssm`` where it can run; else ``native`` where it can (CPU tensors, the
+  kernel built; not when autograd and the last state are both wanted); else ``chunked``.
 """
 
 from __future__ import annotations
@@ -87,7 +88,8 @@ def selective_scan(u, delta, A, B, C, D=None, z=None, delta_bias=None, delta_sof
         if u.is_cuda:
             backend = "mamba_ssm" if _mamba_ssm_fn() is not None else "chunked"
         else:
-            backend = "native" if _native_can_run(u, delta, A, B, C, D, z, delta_bias) else "chunked"
+            backend = ("native" if _native_can_run(u, delta, A, B, C, D, z, delta_bias, return_last_state=return_last_state)
+                       else "chunked")
     if backend == "native":
         return selective_scan_native(u, delta, A, B, C, D, z, delta_bias, delta_softplus, return_last_state)
     if backend == "reference":
@@ -108,43 +110,89 @@ def selective_scan(u, delta, A, B, C, D=None, z=None, delta_bias=None, delta_sof
 # --------------------------------------------------------------------------- native
 
 
-def _native_can_run(*tensors) -> bool:
+def _native_can_run(*tensors, return_last_state=False) -> bool:
     ts = [t for t in tensors if t is not None]
     grad = torch.is_grad_enabled() and any(t.requires_grad for t in ts)
-    return not grad and all(t.device.type == "cpu" for t in ts) and native.library() is not None
+    return not (grad and return_last_state) and all(t.device.type == "cpu" for t in ts) and native.library() is not None
+
+
+class _NativeScan(torch.autograd.Function):
+    """``y_t = Σ_n C_t h_t`` of the recurrence (no D, no z) from float32 ``u``, ``Δ`` (b, d, L),
+    ``A`` (d, n) and transposed ``B``, ``C`` (b, g, L, n); first-order gradients."""
+
+    @staticmethod
+    def forward(ctx, u, dt, A, Bt, Ct):
+        y, _ = _native_forward(u, dt, A, Bt, Ct, None, None)
+        ctx.save_for_backward(u, dt, A, Bt, Ct)
+        return y
+
+    @staticmethod
+    @torch.autograd.function.once_differentiable
+    def backward(ctx, gy):
+        u, dt, A, Bt, Ct = ctx.saved_tensors
+        b, d, L = u.shape
+        g, n = Bt.shape[1], A.shape[1]
+        gy = gy.float().contiguous()
+        gu, gdt = torch.empty_like(u), torch.empty_like(dt)
+        gA = torch.empty((b, d, n), dtype=torch.float32)
+        gB, gC = torch.zeros_like(Bt), torch.zeros_like(Ct)
+        if L:
+            native.library().ms_scan_backward_f32(
+                (ctypes.c_int64 * 5)(b, d, L, n, g), u.data_ptr(), dt.data_ptr(), A.data_ptr(), Bt.data_ptr(),
+                Ct.data_ptr(), gy.data_ptr(), gu.data_ptr(), gdt.data_ptr(), gA.data_ptr(), gB.data_ptr(),
+                gC.data_ptr(), torch.get_num_threads())
+        else:
+            gA.zero_()
+        return gu, gdt, gA.sum(0), gB, gC
+
+
+def _native_forward(u, dt, A, Bt, Ct, D, z):
+    """The kernel's forward on float32 contiguous operands (``D``, ``z`` optional): (out, last)."""
+    b, d, L = u.shape
+    g, n = Bt.shape[1], A.shape[1]
+    out = torch.empty((b, d, L), dtype=torch.float32)
+    last = torch.zeros((b, d, n), dtype=torch.float32)
+    if L:
+        native.library().ms_scan_forward_f32(
+            (ctypes.c_int64 * 5)(b, d, L, n, g), u.data_ptr(), dt.data_ptr(), A.data_ptr(), Bt.data_ptr(),
+            Ct.data_ptr(), None if D is None else D.data_ptr(), None if z is None else z.data_ptr(), out.data_ptr(),
+            last.data_ptr(), torch.get_num_threads())
+    return out, last
 
 
 def selective_scan_native(u, delta, A, B, C, D=None, z=None, delta_bias=None, delta_softplus=False,
                           return_last_state=False):
-    """The compiled CPU recurrence (float32), forward only; RuntimeError where it cannot run
-    (autograd wanted, a non-CPU tensor, or the kernel not built: :func:`native.problem`)."""
+    """The compiled CPU recurrence (float32, see the module docstring); RuntimeError where it
+    cannot run (a non-CPU tensor, or the kernel not built: :func:`native.problem`)."""
     b, d, L, n = _check(u, delta, A, B, C)
     ts = [t for t in (u, delta, A, B, C, D, z, delta_bias) if t is not None]
-    if torch.is_grad_enabled() and any(t.requires_grad for t in ts):
-        raise RuntimeError("the native selective scan has no backward: use the chunked back end for training")
     if any(t.device.type != "cpu" for t in ts):
         raise RuntimeError("the native selective scan runs on CPU tensors")
-    lib = native.library()
-    if lib is None:
+    if native.library() is None:
         raise RuntimeError(f"the native selective scan is unavailable: {native.problem()}")
-    dt = _delta(delta.detach(), None if delta_bias is None else delta_bias.detach(), delta_softplus)  # vectorised here
-    f32 = [None if t is None else t.detach().float().contiguous() for t in (u, dt, A, D, z)]
-    Bt, Ct = (_groups(M).detach().float().transpose(-1, -2).contiguous() for M in (B, C))  # (b, g, L, n)
-    g = Bt.shape[1]
-    if Ct.shape[1] != g:  # one group count for both: repeat the coarser one
-        g = max(g, Ct.shape[1])
+    grad = torch.is_grad_enabled() and any(t.requires_grad for t in ts)
+    dt = _delta(delta, delta_bias, delta_softplus).contiguous()  # Δ: vectorised here, in autograd
+    Bt, Ct = (_groups(M).float().transpose(-1, -2) for M in (B, C))  # (b, g, L, n): a position's states contiguous
+    if Bt.shape[1] != Ct.shape[1]:  # one group count for both: repeat the coarser one
+        g = max(Bt.shape[1], Ct.shape[1])
         Bt, Ct = (M.repeat_interleave(g // M.shape[1], dim=1) for M in (Bt, Ct))
-    out = torch.empty((b, d, L), dtype=torch.float32)
-    last = torch.empty((b, d, n), dtype=torch.float32)
-    ptr = [None if t is None else t.data_ptr() for t in f32]
-    dims = (ctypes.c_int64 * 5)(b, d, L, n, g)
-    if L:
-        lib.ms_scan_forward_f32(dims, ptr[0], ptr[1], ptr[2], Bt.data_ptr(), Ct.data_ptr(), ptr[3], ptr[4],
-                                out.data_ptr(), last.data_ptr(), torch.get_num_threads())
-    else:
-        last.zero_()
-    out = out.to(u.dtype)
-    return (out, last) if return_last_state else out
+    Bt, Ct, uf, Af = Bt.contiguous(), Ct.contiguous(), u.float().contiguous(), A.float().contiguous()
+    if not grad:
+        f32 = [None if t is None else t.detach().float().contiguous() for t in (D, z)]
+        out, last = _native_forward(uf.detach(), dt.detach(), Af.detach(), Bt.detach(), Ct.detach(), *f32)
+        out = out.to(u.dtype)
+        return (out, last) if return_last_state else out
+    y = _NativeScan.apply(uf, dt, Af, Bt, Ct)
+    if D is not None:
+        y = y + uf * D.float()[:, None]
+    if z is not None:
+        y = y * F.silu(z.float())
+    y = y.to(u.dtype)
+    if return_last_state:
+        with torch.no_grad():
+            _, last = _native_forward(uf, dt, Af, Bt, Ct, None, None)
+        return y, last
+    return y
 
 
 # --------------------------------------------------------------------------- reference

@@ -1,4 +1,4 @@
-// The selective scan of Mamba (S6) on the CPU, forward only (inference), for
+// The selective scan of Mamba (S6) on the CPU, forward and backward, for
 // marinesnow.models.scan's "native" back end (loaded with ctypes; see native.py). The
 // recurrence as written, one position at a time, per (batch, channel), in float32:
 //
@@ -11,6 +11,13 @@
 // (and n a multiple of 8) eight states are one vector and exp is a vectorised polynomial
 // (Cephes' expf, within 2 ulp); otherwise std::exp, one state at a time. Threads split the
 // (batch, channel) pairs.
+//
+// The backward (ms_scan_backward_f32) is that of y_t = Σ_n C_t h_t alone (D, z, the bias and
+// softplus of Δ are the caller's, in autograd): per (batch, group) it recomputes each channel's
+// states forward into a buffer, then runs the reverse recurrence
+//   ḡ_t = gy_t C_t + exp(Δ_{t+1} A) ḡ_{t+1},
+// giving du, dΔ, dB, dC (B and C shared by the group's channels, so one thread owns a group) and
+// dA per batch item (summed by the caller).
 
 #include <cmath>
 #include <cstdint>
@@ -82,23 +89,24 @@ __attribute__((target("avx2,fma"))) void scan_avx2(const Scan& s, int64_t bd) {
   const float* a = s.A + ch * s.n;
   const float* Bt = s.B + (bi * s.g + grp) * s.L * s.n;
   const float* Ct = s.C + (bi * s.g + grp) * s.L * s.n;
-  std::vector<__m256> h(static_cast<size_t>(nb), _mm256_setzero_ps()), av(static_cast<size_t>(nb));
-  for (int64_t j = 0; j < nb; ++j) av[j] = _mm256_loadu_ps(a + 8 * j);
+  std::vector<float> hbuf(static_cast<size_t>(s.n), 0.f);  // the states, between positions in registers
+  float* hs = hbuf.data();
   for (int64_t t = 0; t < s.L; ++t) {
     const float dt = s.delta[bd * s.L + t], du = dt * s.u[bd * s.L + t];
     const __m256 vdt = _mm256_set1_ps(dt), vdu = _mm256_set1_ps(du);
     __m256 acc = _mm256_setzero_ps();
     for (int64_t j = 0; j < nb; ++j) {
-      const __m256 dA = exp256(_mm256_mul_ps(vdt, av[j]));
-      h[j] = _mm256_fmadd_ps(dA, h[j], _mm256_mul_ps(vdu, _mm256_loadu_ps(Bt + t * s.n + 8 * j)));
-      acc = _mm256_fmadd_ps(_mm256_loadu_ps(Ct + t * s.n + 8 * j), h[j], acc);
+      const __m256 dA = exp256(_mm256_mul_ps(vdt, _mm256_loadu_ps(a + 8 * j)));
+      const __m256 h = _mm256_fmadd_ps(dA, _mm256_loadu_ps(hs + 8 * j), _mm256_mul_ps(vdu, _mm256_loadu_ps(Bt + t * s.n + 8 * j)));
+      _mm256_storeu_ps(hs + 8 * j, h);
+      acc = _mm256_fmadd_ps(_mm256_loadu_ps(Ct + t * s.n + 8 * j), h, acc);
     }
     __m128 r = _mm_add_ps(_mm256_castps256_ps128(acc), _mm256_extractf128_ps(acc, 1));
     r = _mm_add_ps(r, _mm_movehl_ps(r, r));
     r = _mm_add_ss(r, _mm_shuffle_ps(r, r, 1));
     s.out[bd * s.L + t] = finish(s, bd, ch, t, _mm_cvtss_f32(r));
   }
-  for (int64_t j = 0; j < nb; ++j) _mm256_storeu_ps(s.last + bd * s.n + 8 * j, h[j]);
+  std::copy(hbuf.begin(), hbuf.end(), s.last + bd * s.n);
 }
 
 bool use_avx2(int64_t n) {
@@ -107,11 +115,58 @@ bool use_avx2(int64_t n) {
 }
 #endif
 
+void backward_group(const Scan& s, int64_t bi, int64_t grp, const float* gy, float* gu, float* gdt, float* gA,
+                    float* gB, float* gC, std::vector<float>& H) {
+  const int64_t n = s.n, L = s.L, per = s.d / s.g;
+  const float* Bt = s.B + (bi * s.g + grp) * L * n;
+  const float* Ct = s.C + (bi * s.g + grp) * L * n;
+  float* gBt = gB + (bi * s.g + grp) * L * n;
+  float* gCt = gC + (bi * s.g + grp) * L * n;
+  H.resize(size_t(L * n));
+  std::vector<float> gh(static_cast<size_t>(n)), ga(static_cast<size_t>(n));
+  for (int64_t ch = grp * per; ch < (grp + 1) * per; ++ch) {
+    const int64_t bd = bi * s.d + ch;
+    const float* a = s.A + ch * n;
+    const float* u = s.u + bd * L;
+    const float* dt = s.delta + bd * L;
+    // the states, forward
+    for (int64_t t = 0; t < L; ++t) {
+      const float du = dt[t] * u[t];
+      const float* hp = t ? H.data() + (t - 1) * n : nullptr;
+      float* h = H.data() + t * n;
+      for (int64_t k = 0; k < n; ++k) h[k] = (hp ? std::exp(dt[t] * a[k]) * hp[k] : 0.f) + du * Bt[t * n + k];
+    }
+    // the reverse recurrence
+    std::fill(gh.begin(), gh.end(), 0.f);
+    std::fill(ga.begin(), ga.end(), 0.f);
+    for (int64_t t = L - 1; t >= 0; --t) {
+      const float g = gy[bd * L + t], d = dt[t], uu = u[t];
+      const float* h = H.data() + t * n;
+      const float* hp = t ? H.data() + (t - 1) * n : nullptr;
+      float sdt = 0.f, su = 0.f;
+      for (int64_t k = 0; k < n; ++k) {
+        gCt[t * n + k] += g * h[k];
+        const float ghk = gh[k] + g * Ct[t * n + k];  // ∂/∂h_t
+        const float e = std::exp(d * a[k]);
+        const float gdA = hp ? ghk * hp[k] * e : 0.f;  // ∂/∂(Δ A) through exp
+        sdt += gdA * a[k] + ghk * Bt[t * n + k] * uu;
+        ga[k] += gdA * d;
+        gBt[t * n + k] += ghk * d * uu;
+        su += ghk * d * Bt[t * n + k];
+        gh[k] = ghk * e;  // to h_{t-1}
+      }
+      gdt[bd * L + t] = sdt;
+      gu[bd * L + t] = su;
+    }
+    std::copy(ga.begin(), ga.end(), gA + bd * n);
+  }
+}
+
 }  // namespace
 
 extern "C" {
 
-int ms_scan_version() { return 1; }
+int ms_scan_version() { return 2; }
 
 // dims: b, d, L, n, g. u, delta (Δ itself), z, out (b, d, L); A (d, n); B, C (b, g, L, n);
 // D (d,); last (b, d, n). D and z may be null. All contiguous float32.
@@ -128,6 +183,19 @@ void ms_scan_forward_f32(const int64_t* dims, const float* u, const float* delta
 #endif
       scan_scalar(s, bd);
     }
+  });
+}
+
+// The backward of y = scan(u, Δ, A, B, C) without D and z: gy, gu, gdt (b, d, L); gA (b, d, n),
+// per batch item; gB, gC (b, g, L, n), zero on entry (accumulated). u, delta (Δ), A, B, C as in
+// the forward.
+void ms_scan_backward_f32(const int64_t* dims, const float* u, const float* delta, const float* A, const float* B,
+                          const float* C, const float* gy, float* gu, float* gdt, float* gA, float* gB, float* gC,
+                          int threads) {
+  const Scan s{dims[0], dims[1], dims[2], dims[3], dims[4], u, delta, A, B, C, nullptr, nullptr, nullptr, nullptr};
+  ms::run_parallel(s.b * s.g, threads, [&](int64_t lo, int64_t hi) {
+    std::vector<float> H;
+    for (int64_t it = lo; it < hi; ++it) backward_group(s, it / s.g, it % s.g, gy, gu, gdt, gA, gB, gC, H);
   });
 }
 }
