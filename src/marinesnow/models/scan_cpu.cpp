@@ -115,50 +115,108 @@ bool use_avx2(int64_t n) {
 }
 #endif
 
+// One channel's backward (see the file's comment): its states forward into H (L × n), then the
+// reverse recurrence. gB, gC: the group's rows (accumulated); gA: the channel's row.
+struct Channel {
+  const float *a, *u, *dt, *Bt, *Ct, *gy;
+  float *gu, *gdt, *gA, *gBt, *gCt;
+};
+
+void backward_channel_scalar(int64_t L, int64_t n, const Channel& c, float* H, float* gh, float* ga) {
+  for (int64_t t = 0; t < L; ++t) {
+    const float du = c.dt[t] * c.u[t];
+    const float* hp = t ? H + (t - 1) * n : nullptr;
+    float* h = H + t * n;
+    for (int64_t k = 0; k < n; ++k) h[k] = (hp ? std::exp(c.dt[t] * c.a[k]) * hp[k] : 0.f) + du * c.Bt[t * n + k];
+  }
+  std::fill(gh, gh + n, 0.f);
+  std::fill(ga, ga + n, 0.f);
+  for (int64_t t = L - 1; t >= 0; --t) {
+    const float g = c.gy[t], d = c.dt[t], uu = c.u[t];
+    const float* h = H + t * n;
+    const float* hp = t ? H + (t - 1) * n : nullptr;
+    float sdt = 0.f, su = 0.f;
+    for (int64_t k = 0; k < n; ++k) {
+      c.gCt[t * n + k] += g * h[k];
+      const float ghk = gh[k] + g * c.Ct[t * n + k];  // ∂/∂h_t
+      const float e = std::exp(d * c.a[k]);
+      const float gdA = hp ? ghk * hp[k] * e : 0.f;  // ∂/∂(Δ A) through exp
+      sdt += gdA * c.a[k] + ghk * c.Bt[t * n + k] * uu;
+      ga[k] += gdA * d;
+      c.gBt[t * n + k] += ghk * d * uu;
+      su += ghk * c.Bt[t * n + k];
+      gh[k] = ghk * e;  // to h_{t-1}
+    }
+    c.gdt[t] = sdt;
+    c.gu[t] = su * d;
+  }
+  std::copy(ga, ga + n, c.gA);
+}
+
+#ifdef MS_SCAN_AVX2
+__attribute__((target("avx2,fma"))) inline float hsum256(__m256 v) {
+  __m128 r = _mm_add_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps(v, 1));
+  r = _mm_add_ps(r, _mm_movehl_ps(r, r));
+  return _mm_cvtss_f32(_mm_add_ss(r, _mm_shuffle_ps(r, r, 1)));
+}
+
+// the same, eight states per vector (n a multiple of 8)
+__attribute__((target("avx2,fma"))) void backward_channel_avx2(int64_t L, int64_t n, const Channel& c, float* H,
+                                                                float* gh, float* ga) {
+  for (int64_t t = 0; t < L; ++t) {
+    const __m256 vdt = _mm256_set1_ps(c.dt[t]), vdu = _mm256_set1_ps(c.dt[t] * c.u[t]);
+    for (int64_t k = 0; k < n; k += 8) {
+      const __m256 bu = _mm256_mul_ps(vdu, _mm256_loadu_ps(c.Bt + t * n + k));
+      const __m256 h = t ? _mm256_fmadd_ps(exp256(_mm256_mul_ps(vdt, _mm256_loadu_ps(c.a + k))),
+                                           _mm256_loadu_ps(H + (t - 1) * n + k), bu)
+                         : bu;
+      _mm256_storeu_ps(H + t * n + k, h);
+    }
+  }
+  std::fill(gh, gh + n, 0.f);
+  std::fill(ga, ga + n, 0.f);
+  for (int64_t t = L - 1; t >= 0; --t) {
+    const __m256 g = _mm256_set1_ps(c.gy[t]), d = _mm256_set1_ps(c.dt[t]), du = _mm256_set1_ps(c.dt[t] * c.u[t]);
+    __m256 sdt = _mm256_setzero_ps(), su = _mm256_setzero_ps();
+    for (int64_t k = 0; k < n; k += 8) {
+      const __m256 h = _mm256_loadu_ps(H + t * n + k), a = _mm256_loadu_ps(c.a + k);
+      const __m256 B = _mm256_loadu_ps(c.Bt + t * n + k);
+      _mm256_storeu_ps(c.gCt + t * n + k, _mm256_fmadd_ps(g, h, _mm256_loadu_ps(c.gCt + t * n + k)));
+      const __m256 ghk = _mm256_fmadd_ps(g, _mm256_loadu_ps(c.Ct + t * n + k), _mm256_loadu_ps(gh + k));
+      const __m256 e = exp256(_mm256_mul_ps(d, a));
+      const __m256 gdA = t ? _mm256_mul_ps(_mm256_mul_ps(ghk, _mm256_loadu_ps(H + (t - 1) * n + k)), e)
+                           : _mm256_setzero_ps();
+      sdt = _mm256_fmadd_ps(gdA, a, sdt);
+      su = _mm256_fmadd_ps(ghk, B, su);
+      _mm256_storeu_ps(ga + k, _mm256_fmadd_ps(gdA, d, _mm256_loadu_ps(ga + k)));
+      _mm256_storeu_ps(c.gBt + t * n + k, _mm256_fmadd_ps(ghk, du, _mm256_loadu_ps(c.gBt + t * n + k)));
+      _mm256_storeu_ps(gh + k, _mm256_mul_ps(ghk, e));
+    }
+    const float s_u = hsum256(su);
+    c.gdt[t] = hsum256(sdt) + s_u * c.u[t];
+    c.gu[t] = s_u * c.dt[t];
+  }
+  std::copy(ga, ga + n, c.gA);
+}
+#endif
+
 void backward_group(const Scan& s, int64_t bi, int64_t grp, const float* gy, float* gu, float* gdt, float* gA,
                     float* gB, float* gC, std::vector<float>& H) {
   const int64_t n = s.n, L = s.L, per = s.d / s.g;
-  const float* Bt = s.B + (bi * s.g + grp) * L * n;
-  const float* Ct = s.C + (bi * s.g + grp) * L * n;
-  float* gBt = gB + (bi * s.g + grp) * L * n;
-  float* gCt = gC + (bi * s.g + grp) * L * n;
+  const int64_t rows = (bi * s.g + grp) * L * n;
   H.resize(size_t(L * n));
   std::vector<float> gh(static_cast<size_t>(n)), ga(static_cast<size_t>(n));
   for (int64_t ch = grp * per; ch < (grp + 1) * per; ++ch) {
     const int64_t bd = bi * s.d + ch;
-    const float* a = s.A + ch * n;
-    const float* u = s.u + bd * L;
-    const float* dt = s.delta + bd * L;
-    // the states, forward
-    for (int64_t t = 0; t < L; ++t) {
-      const float du = dt[t] * u[t];
-      const float* hp = t ? H.data() + (t - 1) * n : nullptr;
-      float* h = H.data() + t * n;
-      for (int64_t k = 0; k < n; ++k) h[k] = (hp ? std::exp(dt[t] * a[k]) * hp[k] : 0.f) + du * Bt[t * n + k];
+    const Channel c{s.A + ch * n, s.u + bd * L, s.delta + bd * L, s.B + rows, s.C + rows, gy + bd * L,
+                    gu + bd * L, gdt + bd * L, gA + bd * n, gB + rows, gC + rows};
+#ifdef MS_SCAN_AVX2
+    if (use_avx2(n)) {
+      backward_channel_avx2(L, n, c, H.data(), gh.data(), ga.data());
+      continue;
     }
-    // the reverse recurrence
-    std::fill(gh.begin(), gh.end(), 0.f);
-    std::fill(ga.begin(), ga.end(), 0.f);
-    for (int64_t t = L - 1; t >= 0; --t) {
-      const float g = gy[bd * L + t], d = dt[t], uu = u[t];
-      const float* h = H.data() + t * n;
-      const float* hp = t ? H.data() + (t - 1) * n : nullptr;
-      float sdt = 0.f, su = 0.f;
-      for (int64_t k = 0; k < n; ++k) {
-        gCt[t * n + k] += g * h[k];
-        const float ghk = gh[k] + g * Ct[t * n + k];  // ∂/∂h_t
-        const float e = std::exp(d * a[k]);
-        const float gdA = hp ? ghk * hp[k] * e : 0.f;  // ∂/∂(Δ A) through exp
-        sdt += gdA * a[k] + ghk * Bt[t * n + k] * uu;
-        ga[k] += gdA * d;
-        gBt[t * n + k] += ghk * d * uu;
-        su += ghk * d * Bt[t * n + k];
-        gh[k] = ghk * e;  // to h_{t-1}
-      }
-      gdt[bd * L + t] = sdt;
-      gu[bd * L + t] = su;
-    }
-    std::copy(ga.begin(), ga.end(), gA + bd * n);
+#endif
+    backward_channel_scalar(L, n, c, H.data(), gh.data(), ga.data());
   }
 }
 
