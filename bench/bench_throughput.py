@@ -44,8 +44,11 @@ job = json.loads(sys.argv[1])
 cpu = lambda: sum(resource.getrusage(resource.RUSAGE_SELF)[:2])
 torch.manual_seed(0)
 if job["what"] == "train":
-    from marinesnow.models import runtime  # the allocator setting train() makes on the CPU, where a side has it
-    getattr(runtime, "keep_freed_memory", lambda: None)()
+    try:  # the allocator setting train() makes on the CPU, where a side has it
+        from marinesnow.models.runtime import keep_freed_memory
+    except ImportError:
+        keep_freed_memory = lambda: None  # noqa: E731
+    keep_freed_memory()
     from marinesnow.models.bvimamba import build_model
     model = build_model(job["preset"]).train()
     opt = torch.optim.Adam(model.parameters(), lr=1e-3)

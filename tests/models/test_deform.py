@@ -145,12 +145,18 @@ def test_simple_kernel_equals_fast_kernel_with_and_without_autograd():
         assert rel(fast, simple) <= 1e-6 and rel(grad_path, simple) <= 1e-6
 
 
-def test_module_equals_loop_reference_with_learned_offsets():
+def learned_module(cin, cout, groups):
+    """A DCN module whose offset conv is no longer zero (offsets of a few pixels, masks not ½)."""
     torch.manual_seed(3)
-    m = ModulatedDeformConv2d(8, 6, deformable_groups=4)
+    m = ModulatedDeformConv2d(cin, cout, deformable_groups=groups)
     with torch.no_grad():
         m.conv_offset.weight.normal_(0, 0.3)
         m.conv_offset.bias.normal_(0, 1.0)
+    return m
+
+
+def test_module_equals_loop_reference_with_learned_offsets():
+    m = learned_module(8, 6, 4)
     x, guide = torch.randn(2, 8, 7, 9), torch.randn(2, 8, 7, 9)
     with torch.no_grad():
         o = m.conv_offset(guide)
@@ -286,11 +292,7 @@ def test_non_finite_offsets_read_zero(kernel):
 
 def test_module_uses_the_native_kernel_and_equals_the_torch_one(kernel, monkeypatch):
     assert deform.backend() in ("native", "torchvision")
-    torch.manual_seed(3)
-    m = ModulatedDeformConv2d(8, 8, deformable_groups=2)
-    with torch.no_grad():
-        m.conv_offset.weight.normal_(0, 0.3)
-        m.conv_offset.bias.normal_(0, 1.0)
+    m = learned_module(8, 8, 2)
     x, guide = torch.randn(2, 8, 11, 19), torch.randn(2, 8, 11, 19)
     with torch.no_grad():
         fast = m(x, guide)

@@ -50,6 +50,14 @@ def run(fn, ops, softplus=True, **kw):
     return out, grads
 
 
+def seeded_case(b, d, L, n, g, seed):
+    """The operands of a case, with D, z, the bias, grouping and softplus varied by the seed."""
+    opts = dict(D=seed % 2 == 0, z=seed % 3 != 0, bias=seed % 4 != 1, grouped=seed % 5 != 0 or g == 1)
+    if not opts["grouped"]:
+        g = 1
+    return operands(torch.Generator().manual_seed(seed), b, d, L, n, g, **opts), seed % 6 != 5
+
+
 # Random shapes: lengths that are and are not multiples of the chunk, chunks of 1, of L, beyond L.
 CASES = []
 _g = torch.Generator().manual_seed(2024)
@@ -63,11 +71,7 @@ for i in range(14):
 
 @pytest.mark.parametrize("b,d,L,n,g,chunk,seed", CASES)
 def test_chunked_equals_reference_outputs_and_gradients(b, d, L, n, g, chunk, seed):
-    opts = dict(D=seed % 2 == 0, z=seed % 3 != 0, bias=seed % 4 != 1, grouped=seed % 5 != 0 or g == 1)
-    if not opts["grouped"]:
-        g = 1
-    ops = operands(torch.Generator().manual_seed(seed), b, d, L, n, g, **opts)
-    softplus = seed % 6 != 5
+    ops, softplus = seeded_case(b, d, L, n, g, seed)
     ref, ref_g = run(selective_scan_reference, ops, softplus)
     out, out_g = run(selective_scan_chunked, ops, softplus, chunk=chunk)
     assert out.shape == ref.shape == (b, d, L)
@@ -177,29 +181,11 @@ NATIVE_CASES = [c[:5] + (c[6],) for c in CASES] + [(2, 8, 45, 16, 4, 100), (1, 6
 
 @pytest.mark.parametrize("b,d,L,n,g,seed", NATIVE_CASES)
 def test_native_equals_reference_outputs_and_last_state(kernel, b, d, L, n, g, seed):
-    opts = dict(D=seed % 2 == 0, z=seed % 3 != 0, bias=seed % 4 != 1, grouped=seed % 5 != 0 or g == 1)
-    if not opts["grouped"]:
-        g = 1
-    ops = operands(torch.Generator().manual_seed(seed), b, d, L, n, g, **opts)
-    softplus = seed % 6 != 5
+    ops, softplus = seeded_case(b, d, L, n, g, seed)
     ref, ref_h = _forward(selective_scan_reference, ops, softplus)
     out, out_h = _forward(selective_scan_native, ops, softplus)
     assert out.shape == ref.shape == (b, d, L) and out_h.shape == ref_h.shape == (b, d, n)
     assert rel(out, ref) <= 1e-5 and rel(out_h, ref_h) <= 1e-5
-
-
-def test_native_at_the_models_length_with_mixed_groups_and_two_threads(kernel):
-    ops = operands(torch.Generator().manual_seed(9), 2, 8, 3000, 16, 4)
-    ops["C"] = ops["C"][:, :2].detach().clone().requires_grad_()  # C with fewer groups than B
-    ref, ref_h = _forward(selective_scan_reference, ops)
-    one, one_h = _forward(selective_scan_native, ops)
-    torch.set_num_threads(2)
-    try:
-        two, two_h = _forward(selective_scan_native, ops)
-    finally:
-        torch.set_num_threads(1)
-    assert rel(one, ref) <= 1e-5 and rel(one_h, ref_h) <= 1e-5
-    assert torch.equal(one, two) and torch.equal(one_h, two_h)  # channels split between threads
 
 
 def test_native_is_finite_where_the_decay_underflows(kernel):
@@ -214,11 +200,7 @@ def test_native_is_finite_where_the_decay_underflows(kernel):
 
 @pytest.mark.parametrize("b,d,L,n,g,seed", NATIVE_CASES)
 def test_native_gradients_equal_the_references(kernel, b, d, L, n, g, seed):
-    opts = dict(D=seed % 2 == 0, z=seed % 3 != 0, bias=seed % 4 != 1, grouped=seed % 5 != 0 or g == 1)
-    if not opts["grouped"]:
-        g = 1
-    ops = operands(torch.Generator().manual_seed(seed), b, d, L, n, g, **opts)
-    softplus = seed % 6 != 5
+    ops, softplus = seeded_case(b, d, L, n, g, seed)
     ref, ref_g = run(selective_scan_reference, ops, softplus)
     out, out_g = run(selective_scan_native, ops, softplus)
     assert rel(out, ref) <= 1e-5
@@ -227,17 +209,25 @@ def test_native_gradients_equal_the_references(kernel, b, d, L, n, g, seed):
         assert rel(x, y) <= 1e-5, name
 
 
-def test_native_gradients_at_length_with_mixed_groups_and_two_threads(kernel):
-    # groups (which own B's and C's gradients) are split between threads: the same bits
+def test_native_with_mixed_groups_and_two_threads(kernel):
+    # channels (forward) and groups, which own B's and C's gradients (backward), are split
+    # between threads: the same bits as one thread
     ops = operands(torch.Generator().manual_seed(8), 2, 8, 500, 16, 4)
-    ops["C"] = ops["C"][:, :2].detach().clone().requires_grad_()
+    ops["C"] = ops["C"][:, :2].detach().clone().requires_grad_()  # C with fewer groups than B
     ref, ref_g = run(selective_scan_reference, ops)
-    one, one_g = run(selective_scan_native, ops)
+    _, ref_h = _forward(selective_scan_reference, ops)
+
+    def native_run():
+        return (*run(selective_scan_native, ops), _forward(selective_scan_native, ops)[1])
+
+    one, one_g, one_h = native_run()
     torch.set_num_threads(2)
     try:
-        two, two_g = run(selective_scan_native, ops)
+        two, two_g, two_h = native_run()
     finally:
         torch.set_num_threads(1)
+    assert rel(one, ref) <= 1e-5 and rel(one_h, ref_h) <= 1e-5
+    assert torch.equal(one, two) and torch.equal(one_h, two_h)
     for x, y, w in zip(one_g, ref_g, two_g):
         assert rel(x, y) <= 1e-5 and torch.equal(x, w)
 

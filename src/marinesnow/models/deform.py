@@ -13,10 +13,12 @@ input bilinearly at ``(y·s_h − p_h + i·d_h + Δy, x·s_w − p_w + j·d_w + 
 sample that fall outside the image count as zero, and a sample at or beyond one pixel outside
 reads zero.
 
-It uses torchvision's kernel when torchvision imports, and otherwise the pure PyTorch one here
-(:func:`deform_conv2d_torch`: ``grid_sample`` with zero padding and ``align_corners=True``,
-which is the same bilinear rule, then one matrix product with the weight), so the model
-runs wherever torch does, with the same weights.
+It uses torchvision's kernel when torchvision imports; otherwise, on the CPU, the compiled one
+(:func:`deform_conv2d_native`: the samples from ``dcn_cpu.cpp``, see
+:mod:`marinesnow.models.native`, then one matrix product with the weight) where it builds; and
+otherwise the pure PyTorch one here (:func:`deform_conv2d_torch`: ``grid_sample`` with zero
+padding and ``align_corners=True``, which is the same bilinear rule, then one matrix product),
+so the model runs wherever torch does, with the same weights. :func:`backend` says which.
 """
 
 from __future__ import annotations
