@@ -13,14 +13,24 @@ has a clean twin) the clean twin is measured once too, to show the metrics move 
 way. Prints one line per figure last: figure, peer, ratio.
 
     .venv/bin/python bench/bench_metrics.py [--video V] [--repeat 3] [--no-peer] [--no-clean]
+
+With ``--peer-rev REV`` it times the whole of :func:`evaluate` instead, this checkout against a
+``git worktree`` of ``REV``, alternating the two in fresh processes (the job's 2 threads each,
+one side at a time), and prints each stage's median for both sides and their ratio:
+
+    .venv/bin/python bench/bench_metrics.py --peer-rev e28ce9d [--repeat 3]
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import logging
+import os
 import statistics
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -52,14 +62,58 @@ def find_sequence(arg: str | None) -> Path:
     return folder / "video.mkv"
 
 
+CHILD = r"""
+import json, sys, tempfile
+from marinesnow.metrics import evaluate as ev
+video, gt = sys.argv[1], json.loads(sys.argv[2])
+with tempfile.TemporaryDirectory() as tmp:
+    res = ev.evaluate(video, tmp, ev.MetricsOptions(), gt_files=gt)
+print(json.dumps({"timings": res["timings_s"], "keypoints": res["metrics"]["keypoints_per_frame"],
+                  "inliers": res["metrics"]["matches_inlier_per_pair"], "ssim": res["metrics"].get("ssim")}))
+"""
+
+
+def against_peer(video: Path, gt: dict, rev: str, repeat: int) -> None:
+    """The whole of evaluate(), this checkout against a worktree of ``rev``, alternating."""
+    with tempfile.TemporaryDirectory() as tmp:
+        peer = Path(tmp) / "peer"
+        subprocess.run(["git", "-C", str(REPO), "worktree", "add", "--detach", str(peer), rev], check=True,
+                       capture_output=True)
+        try:
+            sides = {"this": REPO / "src", "peer": peer / "src"}
+            runs: dict[str, list[dict]] = {k: [] for k in sides}
+            for r in range(repeat):
+                for name in (("this", "peer") if r % 2 == 0 else ("peer", "this")):
+                    env = dict(os.environ, PYTHONPATH=str(sides[name]))
+                    out = subprocess.run([sys.executable, "-c", CHILD, str(video), json.dumps(gt)], env=env,
+                                         capture_output=True, text=True, check=True)
+                    res = json.loads(out.stdout.strip().splitlines()[-1])
+                    runs[name].append(res)
+                    print(f"[{r + 1}/{repeat}] {name}: " + ", ".join(f"{k} {v:.1f} s" for k, v in res["timings"].items()))
+        finally:
+            subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force", str(peer)], capture_output=True)
+    print(f"\nthis checkout against {rev}, {video}, median of {repeat}:")
+    for k in runs["this"][0]["timings"]:
+        a = statistics.median(x["timings"][k] for x in runs["this"])
+        b = statistics.median(x["timings"][k] for x in runs["peer"])
+        print(f"{k}: this {a:.1f} s | peer {b:.1f} s | {b / a:.2f}x")
+    for k in ("keypoints", "inliers", "ssim"):
+        print(f"{k}: this {runs['this'][0][k]} | peer {runs['peer'][0][k]}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--video")
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--no-peer", action="store_true", help="skip the SfM peer run")
     ap.add_argument("--no-clean", action="store_true", help="skip measuring the clean twin")
+    ap.add_argument("--peer-rev", help="time the whole of evaluate() against a worktree of this revision")
     args = ap.parse_args()
     logging.basicConfig(level=logging.WARNING)
+    if args.peer_rev:
+        video = find_sequence(args.video)
+        gt = {k: str(video.parent / n) for k, n in GT_NAMES.items() if (video.parent / n).exists()}
+        return against_peer(video, gt, args.peer_rev, args.repeat)
 
     video = find_sequence(args.video)
     gt = {k: str(video.parent / n) for k, n in GT_NAMES.items() if (video.parent / n).exists()}

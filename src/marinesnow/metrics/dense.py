@@ -170,13 +170,17 @@ def _pick_sources(order: list, k: int, centres: dict, median_depth: float, opts:
 
 
 def depth_maps(images: dict, cameras: dict, poses: dict, depth_ranges: dict, opts: DenseOptions,
-               progress=None) -> dict:
+               progress=None, threads: int = 1) -> dict:
     """Filtered depth maps of every posed frame.
 
     ``images``: frame -> RGB uint8 (original size, undistorted); ``cameras``: frame -> ``K``;
     ``poses``: frame -> camera-to-world; ``depth_ranges``: frame -> ``(near, far)``.
     Returns frame -> ``(depth (h, w) float32 at opts.scale, K at opts.scale, image at opts.scale)``.
+    The frames' sweeps and consistency checks run on ``threads`` threads (each frame's alone;
+    the same maps for any ``threads``).
     """
+    from .pool import opencv_threads, ordered_map  # noqa: PLC0415
+
     order = sorted(poses)
     if len(order) < 2:
         return {}
@@ -191,21 +195,29 @@ def depth_maps(images: dict, cameras: dict, poses: dict, depth_ranges: dict, opt
         Ks[f] = scaled_intrinsics(cameras[f], size[0] / w)
     centres = {f: poses[f][:3, 3] for f in order}
     med = float(np.median([np.sqrt(a * b) for a, b in depth_ranges.values()]))
-    raw = {}
-    for k, f in enumerate(order):
+
+    def sweep(k):
+        f = order[k]
         src = _pick_sources(order, k, centres, med, opts)
         near, far = depth_ranges[f]
-        raw[f] = plane_sweep(grey[f], Ks[f], poses[f], [(grey[s], Ks[s], poses[s]) for s in src],
-                             near, far, opts)[0]
-        if progress is not None:
-            progress(1)
-    out = {}
-    for k, f in enumerate(order):
+        return plane_sweep(grey[f], Ks[f], poses[f], [(grey[s], Ks[s], poses[s]) for s in src], near, far, opts)[0]
+
+    def keep(k):
+        f = order[k]
         nbrs = [order[j] for j in range(max(0, k - opts.search), min(len(order), k + opts.search + 1)) if j != k]
         cnt = consistent_mask(raw[f], Ks[f], poses[f], [(raw[o], Ks[o], poses[o]) for o in nbrs], opts.consistency)
-        d = np.where(cnt >= opts.min_consistent, raw[f], 0).astype(np.float32)
-        out[f] = (d, Ks[f], small[f])
-    return out
+        return np.where(cnt >= opts.min_consistent, raw[f], 0).astype(np.float32)
+
+    raw = {}
+    # OpenCV's own threads at one whatever ``threads`` is: its box filters sum rows per stripe, so
+    # its thread count moved the maps by float rounding (1e-11 of the fused cloud, measured)
+    with opencv_threads(1):
+        for f, d in zip(order, ordered_map(sweep, range(len(order)), threads)):
+            raw[f] = d
+            if progress is not None:
+                progress(1)
+        kept = list(ordered_map(keep, range(len(order)), threads))
+    return {f: (d, Ks[f], small[f]) for f, d in zip(order, kept)}
 
 
 def fuse(maps: dict, poses: dict, opts: DenseOptions):
@@ -285,13 +297,13 @@ def use_colmap(opts: DenseOptions) -> bool:
     return bool(pycolmap.has_cuda)
 
 
-def dense_from_sfm(images: dict, sfm, opts: DenseOptions, workdir=None, progress=None):
+def dense_from_sfm(images: dict, sfm, opts: DenseOptions, workdir=None, progress=None, threads: int = 1):
     """Dense cloud of an :class:`~.sfm.SfmResult`: ``(open3d PointCloud, stats)``.
 
     ``images``: frame -> RGB uint8 at the size SfM's cameras refer to. CPU path: undistort
     with SfM's camera, plane-sweep depth maps bounded by the sparse points each frame sees,
-    consistency filter, point fusion. COLMAP path: ``workdir`` must be the SfM work folder
-    (its ``images/`` and ``sparse/``).
+    consistency filter, point fusion (frames on ``threads`` threads: the same maps). COLMAP
+    path: ``workdir`` must be the SfM work folder (its ``images/`` and ``sparse/``).
     """
     if len(sfm.registered) < 2:
         import open3d as o3d
@@ -307,7 +319,7 @@ def dense_from_sfm(images: dict, sfm, opts: DenseOptions, workdir=None, progress
     und = {f: undistort(images[f], sfm.cameras[f][0], sfm.cameras[f][1]) for f in sfm.registered}
     cams = {f: sfm.cameras[f][0] for f in sfm.registered}
     ranges = depth_ranges_from_sparse(sfm.point_depths, sfm.registered, opts.depth_margin)
-    maps = depth_maps(und, cams, sfm.poses, ranges, opts, progress=progress)
+    maps = depth_maps(und, cams, sfm.poses, ranges, opts, progress=progress, threads=threads)
     pcd, stats = fuse(maps, sfm.poses, opts)
     stats["dense_backend"] = "cpu"
     stats["dense_frames"] = len(sfm.registered)

@@ -39,6 +39,7 @@ from ..metrics import sfm as sfm_mod
 from ..metrics import stability as stability_mod
 from ..outputs import atomic_output, write_json
 from .gtfiles import GroundTruth, load_ground_truth, read_depths, read_intrinsics
+from .pool import ordered_map
 from .trajectory import write_tum
 
 __all__ = ["GroundTruth", "GroundTruthOptions", "MetricsOptions", "evaluate", "load_ground_truth", "read_depths",
@@ -186,8 +187,9 @@ def evaluate(video: str | os.PathLike, out_dir: str | os.PathLike, opts: Metrics
     # 1. keypoints and frame-to-frame matches
     t0 = time.perf_counter()
     fidx = list(range(0, n, max(1, opts.features_stride)))
-    rows = feat_mod.keypoints_per_frame((images[i] for i in fidx), opts.features, gt.K, [regions[i] for i in fidx])
-    feats = {**feat_mod.summarize(rows), **harm_mod.harm_metrics(images, inputs, regions, rows)}
+    rows = feat_mod.keypoints_per_frame((images[i] for i in fidx), opts.features, gt.K, [regions[i] for i in fidx],
+                                        threads=opts.threads)
+    feats = {**feat_mod.summarize(rows), **harm_mod.harm_metrics(images, inputs, regions, rows, threads=opts.threads)}
     timings["features"] = time.perf_counter() - t0
     log.info("features: %.0f keypoints/frame, %.0f raw / %.0f inlier matches per pair (%.1f s)",
              feats["keypoints_per_frame"], feats["matches_raw_per_pair"], feats["matches_inlier_per_pair"],
@@ -205,14 +207,15 @@ def evaluate(video: str | os.PathLike, out_dir: str | os.PathLike, opts: Metrics
     # 3. dense
     t0 = time.perf_counter()
     pcd, dstats = dense_mod.dense_from_sfm({f: images[f - first_frame] for f in rec.registered}, rec,
-                                           opts.dense, workdir=out / ".sfm")
+                                           opts.dense, workdir=out / ".sfm", threads=opts.threads)
     dense_mod.write_ply(out / "dense.ply", pcd)
     timings["dense"] = time.perf_counter() - t0
     log.info("dense: %d points (%s, %.1f s)", dstats["dense_points"], dstats["dense_backend"], timings["dense"])
 
     # 4. ground truth
     t0 = time.perf_counter()
-    gtm, per_frame = _ground_truth_metrics(images, frames, rec, np.asarray(pcd.points), gt, opts.groundtruth, regions)
+    gtm, per_frame = _ground_truth_metrics(images, frames, rec, np.asarray(pcd.points), gt, opts.groundtruth, regions,
+                                           threads=opts.threads)
     timings["groundtruth"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - t_all
 
@@ -273,15 +276,16 @@ def _clean_json(d: dict) -> dict:
     return clean(d)
 
 
-def _ground_truth_metrics(images, frames, rec, points, gt: GroundTruth, opts: GroundTruthOptions, regions=None):
+def _ground_truth_metrics(images, frames, rec, points, gt: GroundTruth, opts: GroundTruthOptions, regions=None,
+                          threads: int = 1):
     # the warping error on the static scene needs only the true geometry, not the reconstruction
     m: dict = stability_mod.temporal_stability(images, frames, gt, regions)
     per_frame: dict[int, tuple[float, float]] = {}
     if gt.clean is not None:
-        for f, img in zip(frames, images):
-            ref = gt.clean.get(f)
-            if ref is not None and ref.shape == img.shape:
-                per_frame[f] = (gt_mod.psnr(img, ref), gt_mod.ssim(img, ref))
+        pairs = [(f, img, gt.clean.get(f)) for f, img in zip(frames, images)]
+        pairs = [(f, img, ref) for f, img, ref in pairs if ref is not None and ref.shape == img.shape]
+        scores = ordered_map(lambda p: (gt_mod.psnr(p[1], p[2]), gt_mod.ssim(p[1], p[2])), pairs, threads)
+        per_frame = {f: s for (f, _, _), s in zip(pairs, scores)}
         if per_frame:
             ps = np.array([v[0] for v in per_frame.values()])
             m["psnr"] = float(np.mean(ps[np.isfinite(ps)])) if np.isfinite(ps).any() else float("inf")

@@ -15,6 +15,8 @@ Images are ``(H, W, 3)`` uint8 RGB or ``(H, W)`` uint8 grey; points ``(N, 2)`` f
 
 from __future__ import annotations
 
+import contextlib
+import threading
 from collections.abc import Iterable
 from dataclasses import dataclass
 
@@ -144,41 +146,59 @@ def relative_pose(p1: np.ndarray, p2: np.ndarray, K: np.ndarray, threshold_px: f
 
 
 def keypoints_per_frame(frames: Iterable[np.ndarray], opts: FeatureOptions,
-                        K: np.ndarray | None = None, regions=None) -> list[dict]:
+                        K: np.ndarray | None = None, regions=None, threads: int = 1) -> list[dict]:
     """Per frame: its keypoint count and, for the pair (previous frame, this frame), the raw
     (ratio-test) and inlier (RANSAC-verified) match counts.
 
     Returns one dict per frame with ``keypoints``, ``matches_raw``, ``matches_inlier``
     (the last two ``None`` for the first frame). ``frames`` may be a generator: only two
-    frames are held at a time. ``regions`` (one ``(H, W)`` bool snow region per frame, or None)
-    adds ``keypoints_snow``/``keypoints_scene`` and ``inliers_snow``/``inliers_scene`` (an inlier
-    counts by its position in the later frame).
+    frames are held at a time (a few more with ``threads``). ``regions`` (one ``(H, W)`` bool
+    snow region per frame, or None) adds ``keypoints_snow``/``keypoints_scene`` and
+    ``inliers_snow``/``inliers_scene`` (an inlier counts by its position in the later frame).
+    ``threads``: frames detected at once (each thread with its own detector, OpenCV's own
+    threads at one meanwhile); the matching and its RANSAC stay in order in the calling
+    thread, so the counts do not depend on it.
     """
-    from .harm import on_region  # noqa: PLC0415
+    from .pool import opencv_threads, ordered_map  # noqa: PLC0415
 
-    det, norm = make_detector(opts)
+    _, norm = make_detector(opts)
+    local = threading.local()
+
+    def detect_one(img):
+        if not hasattr(local, "det"):
+            local.det = make_detector(opts)[0]
+        return detect(img, local.det)
+
     rows: list[dict] = []
     prev = None
     regions = iter(regions) if regions is not None else None
-    for i, img in enumerate(frames):
-        pts, desc = detect(img, det)
-        row = {"pair": i, "keypoints": int(len(pts)), "matches_raw": None, "matches_inlier": None}
-        region = next(regions, None) if regions is not None else None
-        if region is not None:
-            snow = on_region(pts, region)
-            row["keypoints_snow"], row["keypoints_scene"] = int(snow.sum()), int((~snow).sum())
-        if prev is not None:
-            mi = ratio_matches(prev[1], desc, norm, opts.ratio)
-            inl = verify(prev[0][mi[:, 0]], pts[mi[:, 1]], K, opts.ransac_threshold_px,
-                         opts.ransac_confidence, opts.min_matches, opts.ransac)
-            row["matches_raw"] = int(len(mi))
-            row["matches_inlier"] = int(inl.sum())
-            if region is not None:
-                snow_in = on_region(pts[mi[inl, 1]], region) if len(mi) else np.zeros(0, bool)
-                row["inliers_snow"], row["inliers_scene"] = int(snow_in.sum()), int((~snow_in).sum())
-        rows.append(row)
-        prev = (pts, desc)
+    with opencv_threads(1) if threads > 1 else contextlib.nullcontext():
+        for i, (pts, desc) in enumerate(ordered_map(detect_one, frames, threads)):
+            region = next(regions, None) if regions is not None else None
+            rows.append(_row(i, pts, desc, prev, region, norm, opts, K))
+            prev = (pts, desc)
     return rows
+
+
+def _row(i: int, pts, desc, prev, region, norm: int, opts: FeatureOptions, K) -> dict:
+    """Frame ``i``'s row of :func:`keypoints_per_frame`: its keypoints ``pts``/``desc``, matched
+    with the previous frame's (``prev``, None for the first) and split by the snow ``region``."""
+    from .harm import on_region  # noqa: PLC0415
+
+    row = {"pair": i, "keypoints": int(len(pts)), "matches_raw": None, "matches_inlier": None}
+    if region is not None:
+        snow = on_region(pts, region)
+        row["keypoints_snow"], row["keypoints_scene"] = int(snow.sum()), int((~snow).sum())
+    if prev is not None:
+        mi = ratio_matches(prev[1], desc, norm, opts.ratio)
+        inl = verify(prev[0][mi[:, 0]], pts[mi[:, 1]], K, opts.ransac_threshold_px,
+                     opts.ransac_confidence, opts.min_matches, opts.ransac)
+        row["matches_raw"] = int(len(mi))
+        row["matches_inlier"] = int(inl.sum())
+        if region is not None:
+            snow_in = on_region(pts[mi[inl, 1]], region) if len(mi) else np.zeros(0, bool)
+            row["inliers_snow"], row["inliers_scene"] = int(snow_in.sum()), int((~snow_in).sum())
+    return row
 
 
 def summarize(rows: list[dict]) -> dict:

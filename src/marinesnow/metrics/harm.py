@@ -67,10 +67,13 @@ def change_outside_snow(out: np.ndarray, inp: np.ndarray, snow: np.ndarray) -> d
             "changed_off_snow": float(np.mean(np.abs(d).max(axis=1) > CHANGE_LEVELS))}
 
 
-def change_metrics(outputs: list[np.ndarray], inputs: list[np.ndarray], regions: list[np.ndarray]) -> dict:
+def change_metrics(outputs: list[np.ndarray], inputs: list[np.ndarray], regions: list[np.ndarray],
+                   threads: int = 1) -> dict:
     """Mean over frames of the change outside snow (:func:`change_outside_snow`) of ``outputs``
-    against ``inputs`` (the snowy frames the method was given)."""
-    rows = [change_outside_snow(o, i, r) for o, i, r in zip(outputs, inputs, regions)]
+    against ``inputs`` (the snowy frames the method was given), frames on ``threads`` threads."""
+    from .pool import ordered_map  # noqa: PLC0415
+
+    rows = list(ordered_map(lambda a: change_outside_snow(*a), zip(outputs, inputs, regions), threads))
     if not rows:
         return {}
     ps = np.array([r["psnr_off_snow"] for r in rows])
@@ -112,10 +115,10 @@ def harm_inputs(images: list[np.ndarray], frames: list[int], fps, snow=None, inp
     return [detect_snow(im) for im in (inputs or images)], inputs
 
 
-def harm_metrics(images, inputs, regions, rows) -> dict:
+def harm_metrics(images, inputs, regions, rows, threads: int = 1) -> dict:
     """The split of keypoints/inliers (``rows`` from ``keypoints_per_frame`` with regions) and
     the change outside snow against the inputs (when known)."""
     out = split_summary(rows)
     if inputs is not None:
-        out.update(change_metrics(images, inputs, regions))
+        out.update(change_metrics(images, inputs, regions, threads))
     return out
