@@ -786,7 +786,7 @@ properties:
         type: integer
         minimum: 1
         default: 2
-        description: CPU threads of one metrics job (OpenCV, pycolmap)
+        description: "CPU threads of one metrics job: pycolmap's, and the per-frame loops (SIFT, PSNR/SSIM, change outside snow, plane sweeps), whose figures do not depend on it"
       max_frames:
         type: integer
         minimum: 0
