@@ -186,10 +186,7 @@ def evaluate(video: str | os.PathLike, out_dir: str | os.PathLike, opts: Metrics
 
     # 1. keypoints and frame-to-frame matches
     t0 = time.perf_counter()
-    fidx = list(range(0, n, max(1, opts.features_stride)))
-    rows = feat_mod.keypoints_per_frame((images[i] for i in fidx), opts.features, gt.K, [regions[i] for i in fidx],
-                                        threads=opts.threads)
-    feats = {**feat_mod.summarize(rows), **harm_mod.harm_metrics(images, inputs, regions, rows, threads=opts.threads)}
+    fidx, rows, feats = _features(images, regions, inputs, gt.K, opts)
     timings["features"] = time.perf_counter() - t0
     log.info("features: %.0f keypoints/frame, %.0f raw / %.0f inlier matches per pair (%.1f s)",
              feats["keypoints_per_frame"], feats["matches_raw_per_pair"], feats["matches_inlier_per_pair"],
@@ -235,6 +232,16 @@ def evaluate(video: str | os.PathLike, out_dir: str | os.PathLike, opts: Metrics
     log.info("metrics in %.1f s: %s", timings["total"],
              ", ".join(f"{k} {v:.1f} s" for k, v in timings.items() if k != "total"))
     return result
+
+
+def _features(images, regions, inputs, K, opts: MetricsOptions):
+    """Step 1: the frames measured (every ``features_stride``-th), their keypoint/match rows, and
+    the summary with the snow/scene split and the change outside snow."""
+    fidx = list(range(0, len(images), max(1, opts.features_stride)))
+    rows = feat_mod.keypoints_per_frame((images[i] for i in fidx), opts.features, K, [regions[i] for i in fidx],
+                                        threads=opts.threads)
+    feats = {**feat_mod.summarize(rows), **harm_mod.harm_metrics(images, inputs, regions, rows, threads=opts.threads)}
+    return fidx, rows, feats
 
 
 def _decode(video, fps, max_frames: int, skip: int = 0, count: int = 0) -> tuple[list[np.ndarray], Fraction]:
