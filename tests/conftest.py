@@ -14,6 +14,15 @@ REPO = Path(__file__).resolve().parents[1]
 # ../shared/data/subvo beside the checkout (CI lays shared/ there); MARINESNOW_SUBVO overrides.
 SUBVO = Path(os.environ.get("MARINESNOW_SUBVO", REPO.parent / "shared" / "data" / "subvo"))
 
+# Where SLURM's client is installed and no controller answers (CI installs it for
+# tests/workflow/test_slurm.py, which starts and stops its own), every Snakemake start waits
+# about 10 s: snakemake-executor-plugin-slurm runs `scontrol show config` while it loads (for a
+# help text), and scontrol retries until the plugin's timeout. The suite starts Snakemake hundreds
+# of times. An empty SLURM configuration makes scontrol fail at once; the SLURM test restores the
+# machine's own (NO_SLURM_CONF). A SLURM_CONF the caller set is kept.
+NO_SLURM_CONF = os.devnull
+os.environ.setdefault("SLURM_CONF", NO_SLURM_CONF)
+
 
 def pattern_frame(i: int, h: int = 48, w: int = 64) -> np.ndarray:
     """A frame whose content identifies its index (a moving bar plus a per-frame level)."""

@@ -23,6 +23,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from conftest import NO_SLURM_CONF
 from workflow_util import REPO, SNAKEMAKE, TINY, copy_workflow, planned_jobs, snakemake, write_config
 
 from marinesnow.models.checkpoint import load_model, model_meta
@@ -48,7 +49,17 @@ def slurm_local(*args: str, timeout: int) -> subprocess.CompletedProcess:
 
 
 @pytest.fixture(scope="module")
-def cluster():
+def machine_slurm_conf():
+    """The machine's own SLURM configuration for this module: the suite's conftest points
+    SLURM_CONF at an empty file, which sbatch, sacct and the jobs' own Snakemake cannot use."""
+    with pytest.MonkeyPatch.context() as mp:
+        if os.environ.get("SLURM_CONF") == NO_SLURM_CONF:
+            mp.delenv("SLURM_CONF")
+        yield
+
+
+@pytest.fixture(scope="module")
+def cluster(machine_slurm_conf):
     """The single-node cluster, up for this module; stopped afterwards unless it already ran."""
     why = unavailable()
     if why:
