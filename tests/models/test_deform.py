@@ -290,6 +290,75 @@ def test_non_finite_offsets_read_zero(kernel):
     assert torch.isfinite(g).all() and g[0, 0, 2, 3] == 0 and g[0, 1, 2, 3] == 0
 
 
+def raw_of(off, mask, rng):
+    """The offset convolution's raw output for ``off`` and the logits of ``mask`` (Δy, Δx pairs,
+    then logits), and that mask as the sigmoid of the logits, which reach ±30 and beyond."""
+    logit = torch.logit(mask.clamp(1e-6, 1 - 1e-6)) * 2
+    logit.view(-1)[torch.randint(logit.numel(), (max(1, logit.numel() // 20),), generator=rng)] *= 20
+    return torch.cat([off, logit], dim=1), torch.sigmoid(logit)
+
+
+@pytest.mark.parametrize("i", range(len(NATIVE_CASES)))
+def test_native_raw_kernel_equals_per_pixel_loop_in_every_layout(kernel, i):
+    # inference from the raw offset conv output: the layouts a convolution returns (NCHW,
+    # channels-last) and a strided channel slice; float64 runs the scalar sigmoid, float32 AVX2's
+    for dtype in (torch.float32, torch.float64):
+        x, off, w, b, _, kw = case(500 + i, dtype=dtype, **NATIVE_CASES[i])
+        raw, mask = raw_of(off, case(500 + i, dtype=dtype, **NATIVE_CASES[i])[4], torch.Generator().manual_seed(i))
+        want = deform_conv2d_loop(x, off, w, b, mask=mask, **kw)
+        wide = torch.cat([raw, raw[:, :5]], dim=1)
+        for name, r in (("nchw", raw), ("channels-last", raw.contiguous(memory_format=torch.channels_last)),
+                        ("channel slice", torch.cat([raw[:, :2], wide], dim=1)[:, 2:2 + raw.shape[1]])):
+            with torch.no_grad():
+                got = deform.deform_conv2d_native_raw(x.contiguous(memory_format=torch.channels_last), r, w, b, **kw)
+            assert rel(got, want) <= 1e-5, (dtype, name)
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_native_raw_kernel_takes_the_sigmoid_of_the_logits_as_torch_does(kernel, dtype):
+    # a 1x1 kernel of weight 1 over an image of ones at zero offsets returns the mask itself
+    logit = torch.cat([torch.linspace(-100, 100, 4001, dtype=dtype), torch.tensor([0.0, -87.5, 88.5], dtype=dtype)])
+    n = logit.numel()
+    raw = torch.cat([torch.zeros(1, 2, 1, n, dtype=dtype), logit.view(1, 1, 1, n)], dim=1)
+    with torch.no_grad():
+        got = deform.deform_conv2d_native_raw(torch.ones(1, 1, 1, n, dtype=dtype), raw,
+                                              torch.ones(1, 1, 1, 1, dtype=dtype)).view(-1)
+    want = torch.sigmoid(logit)
+    assert torch.allclose(got, want, rtol=4 * torch.finfo(dtype).eps, atol=1e-37)
+
+
+def test_native_raw_kernel_threads_give_the_same_bits_and_bad_shapes_are_refused(kernel):
+    x, off, w, b, mask, kw = case(12, B=2, C=8, G=2, H=9, W=23)
+    raw = raw_of(off, mask, torch.Generator().manual_seed(0))[0].contiguous(memory_format=torch.channels_last)
+    with torch.no_grad():
+        one = deform.deform_conv2d_native_raw(x, raw, w, b, **kw)
+        torch.set_num_threads(2)
+        try:
+            two = deform.deform_conv2d_native_raw(x, raw, w, b, **kw)
+        finally:
+            torch.set_num_threads(1)
+        assert torch.equal(one, two)
+        with pytest.raises(ValueError, match="raw must be"):
+            deform.deform_conv2d_native_raw(x, raw[:, 1:], w, b, **kw)
+
+
+def test_module_runs_inference_on_the_raw_kernel_and_training_on_the_autograd_one(kernel, monkeypatch):
+    if deform.backend() != "native":
+        pytest.skip("torchvision's kernel is the model's here")
+    m = learned_module(8, 8, 2)
+    x = torch.randn(1, 8, 11, 19).contiguous(memory_format=torch.channels_last)
+    guide = torch.randn(1, 8, 11, 19)  # NCHW: the cascade's guide in the model
+    calls = []
+    raw = deform.deform_conv2d_native_raw
+    monkeypatch.setattr(deform, "deform_conv2d_native_raw", lambda *a, **k: calls.append(1) or raw(*a, **k))
+    with torch.no_grad():
+        fast = m(x, guide)
+    assert calls == [1]
+    trained = m(x, guide)  # parameters that want gradients: the split, the sigmoid and autograd
+    assert calls == [1] and trained.requires_grad
+    assert rel(fast, trained) <= 1e-5
+
+
 def test_module_uses_the_native_kernel_and_equals_the_torch_one(kernel, monkeypatch):
     assert deform.backend() in ("native", "torchvision")
     m = learned_module(8, 8, 2)

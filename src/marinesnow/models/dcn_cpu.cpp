@@ -14,7 +14,10 @@
 // the backward by batch item (or (item, offset group) when there are fewer items than
 // threads). std::thread, not OpenMP, so it never meets a second OpenMP runtime beside PyTorch's.
 //
-// Plain C ABI, one entry per dtype; every array is contiguous (the caller checks).
+// Inference has a third entry (forward_raw): the forward straight from the offset convolution's
+// raw output in any memory order, with the mask's sigmoid taken here.
+//
+// Plain C ABI, one entry per dtype; every array is contiguous unless its strides are passed.
 
 #include <algorithm>
 #include <cmath>
@@ -132,6 +135,27 @@ __attribute__((target("avx2,fma"))) int64_t locate_avx2(const Geometry& g, const
 bool cpu_has_avx2() {
   static const bool yes = __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
   return yes;
+}
+
+__attribute__((target("avx2,fma"))) int64_t sigmoid_avx2(float* v, int64_t n) {
+  const __m256 one = _mm256_set1_ps(1.f), lo = _mm256_set1_ps(-88.f), hi = _mm256_set1_ps(88.f);
+  const __m256 log2e = _mm256_set1_ps(1.44269504088896341f), c1 = _mm256_set1_ps(0.693359375f),
+               c2 = _mm256_set1_ps(-2.12194440e-4f);
+  const float p[6] = {1.9875691500e-4f, 1.3981999507e-3f, 8.3334519073e-3f, 4.1665795894e-2f, 1.6666665459e-1f,
+                      5.0000001201e-1f};
+  int64_t i = 0;
+  for (; i + 8 <= n; i += 8) {
+    const __m256 x = _mm256_min_ps(_mm256_max_ps(_mm256_sub_ps(_mm256_setzero_ps(), _mm256_loadu_ps(v + i)), lo), hi);
+    const __m256 fx = _mm256_round_ps(_mm256_mul_ps(x, log2e), _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC);
+    const __m256 r = _mm256_fnmadd_ps(fx, c2, _mm256_fnmadd_ps(fx, c1, x));  // x - fx·ln2, in two parts
+    __m256 y = _mm256_set1_ps(p[0]);
+    for (int k = 1; k < 6; ++k) y = _mm256_fmadd_ps(y, r, _mm256_set1_ps(p[k]));
+    y = _mm256_fmadd_ps(y, _mm256_mul_ps(r, r), _mm256_add_ps(r, one));  // e^r
+    const __m256i e = _mm256_slli_epi32(_mm256_add_epi32(_mm256_cvtps_epi32(fx), _mm256_set1_epi32(127)), 23);
+    const __m256 ex = _mm256_mul_ps(y, _mm256_castsi256_ps(e));  // e^x = e^r · 2^fx
+    _mm256_storeu_ps(v + i, _mm256_div_ps(one, _mm256_add_ps(one, ex)));
+  }
+  return i;
 }
 #endif
 
@@ -291,6 +315,55 @@ void forward_cg(const Geometry& g, const T* x, const int64_t* xs, const T* off, 
   });
 }
 
+// The logistic function in place over n values; with AVX2 eight at a time, exp by range
+// reduction to [-ln2/2, ln2/2] and a degree-6 polynomial (Cephes' expf, ~1 ulp), so it stays within
+// float rounding of torch.sigmoid.
+template <typename T>
+void sigmoid_inplace(T* v, int64_t n) {
+  int64_t i = 0;
+#ifdef MS_HAVE_AVX2_PATH
+  if constexpr (std::is_same_v<T, float>)
+    if (cpu_has_avx2()) i = sigmoid_avx2(v, n);
+#endif
+  for (; i < n; ++i) v[i] = T(1) / (T(1) + std::exp(-v[i]));
+}
+
+// The forward from the raw output of the offset convolution, in any memory order (strides rs,
+// in elements): channels 2(grp·K + k) and 2(grp·K + k) + 1 are a tap's Δy and Δx, channel
+// 2·G·K + grp·K + k its mask logit, of which the sigmoid is taken here. For inference: it saves
+// the split, the sigmoid pass and, for a channels-last convolution (oneDNN's fast layout for
+// these 8 -> 54 channel convolutions), the copy back to NCHW. One work item = one row of output
+// pixels of one item: the raw row is first transposed into one contiguous row per channel.
+template <typename T, int CG>
+void forward_raw_cg(const Geometry& g, const T* x, const int64_t* xs, const T* raw, const int64_t* rs, T* cols,
+                    int threads) {
+  const int64_t K = g.K(), P = g.P(), Cg = g.Cg(), n = g.ow, GK = g.G * K, R = 3 * GK;
+  const Pad pd{g.C, g.W + 2, g.H + 2};
+  const T* xp = padded_copy(g, pd, x, xs, threads);
+  run_parallel(g.B * g.oh, threads, [&](int64_t lo, int64_t hi) {
+    Row<T> r(n, false);
+    std::vector<T> rows(R * n);  // rows[c·n + ox] = raw[b, c, oy, ox]
+    for (int64_t item = lo; item < hi; ++item) {
+      const int64_t oy = item % g.oh, b = item / g.oh;
+      const T* src = raw + b * rs[0] + oy * rs[2];
+      for (int64_t ox = 0; ox < n; ++ox)
+        for (int64_t c = 0; c < R; ++c) rows[c * n + ox] = src[c * rs[1] + ox * rs[3]];
+      sigmoid_inplace(rows.data() + 2 * GK * n, GK * n);
+      for (int64_t grp = 0; grp < g.G; ++grp) {
+        const T* img = xp + b * pd.image() + grp * Cg;
+        for (int64_t k = 0; k < K; ++k) {
+          const T* dy = rows.data() + 2 * (grp * K + k) * n;
+          locate_row<T, false>(g, pd, oy, k / g.kw, k % g.kw, dy, dy + n, rows.data() + (2 * GK + grp * K + k) * n, r);
+          T* o = cols + ((b * g.C + grp * Cg) * K + k) * P + oy * g.ow;
+          for (int64_t ox = 0; ox < n; ++ox)
+            Channels<T, CG>::sample(Cg, img + r.base[ox], pd.C, pd.row(), r.w00[ox], r.w01[ox], r.w10[ox], r.w11[ox],
+                                    o + ox, K * P);
+        }
+      }
+    }
+  });
+}
+
 template <typename T, int CG>
 void backward_cg(const Geometry& g, const T* x, const int64_t* xs, const T* off, const T* mask, const T* gcols, T* gx,
                  const int64_t* gxs, T* goff, T* gmask, int threads) {
@@ -360,6 +433,17 @@ void forward(const Geometry& g, const T* x, const int64_t* xs, const T* off, con
 }
 
 template <typename T>
+void forward_raw(const Geometry& g, const T* x, const int64_t* xs, const T* raw, const int64_t* rs, T* cols, int threads) {
+  switch (g.Cg()) {
+    case 1: return forward_raw_cg<T, 1>(g, x, xs, raw, rs, cols, threads);
+    case 2: return forward_raw_cg<T, 2>(g, x, xs, raw, rs, cols, threads);
+    case 4: return forward_raw_cg<T, 4>(g, x, xs, raw, rs, cols, threads);
+    case 8: return forward_raw_cg<T, 8>(g, x, xs, raw, rs, cols, threads);
+    default: return forward_raw_cg<T, 0>(g, x, xs, raw, rs, cols, threads);
+  }
+}
+
+template <typename T>
 void backward(const Geometry& g, const T* x, const int64_t* xs, const T* off, const T* mask, const T* gcols, T* gx,
               const int64_t* gxs, T* goff, T* gmask, int threads) {
   switch (g.Cg()) {
@@ -382,7 +466,7 @@ extern "C" {
 // dims: B, C, H, W, G, kh, kw, sh, sw, ph, pw, dh, dw, oh, ow; xs: x's four strides in elements
 // (NCHW or channels-last, or any other). offset, mask and cols are contiguous; mask may be
 // null (DCNv1). cols is (B, C·K, P) with row c·K + k.
-int ms_dcn_version() { return 2; }
+int ms_dcn_version() { return 3; }
 
 void ms_dcn_forward_f32(const int64_t* dims, const float* x, const int64_t* xs, const float* off, const float* mask,
                         float* cols, int threads) {
@@ -391,6 +475,16 @@ void ms_dcn_forward_f32(const int64_t* dims, const float* x, const int64_t* xs, 
 void ms_dcn_forward_f64(const int64_t* dims, const double* x, const int64_t* xs, const double* off,
                         const double* mask, double* cols, int threads) {
   forward<double>(geometry(dims), x, xs, off, mask, cols, threads);
+}
+// From the offset convolution's raw output (B, 3·G·K, oh, ow), strides rs in elements: Δy, Δx
+// and mask logits as forward_raw_cg reads them; no gradients.
+void ms_dcn_forward_raw_f32(const int64_t* dims, const float* x, const int64_t* xs, const float* raw,
+                            const int64_t* rs, float* cols, int threads) {
+  forward_raw<float>(geometry(dims), x, xs, raw, rs, cols, threads);
+}
+void ms_dcn_forward_raw_f64(const int64_t* dims, const double* x, const int64_t* xs, const double* raw,
+                            const int64_t* rs, double* cols, int threads) {
+  forward_raw<double>(geometry(dims), x, xs, raw, rs, cols, threads);
 }
 // gx (strides gxs) and goff are written in full, gmask too (null without a mask).
 void ms_dcn_backward_f32(const int64_t* dims, const float* x, const int64_t* xs, const float* off, const float* mask,

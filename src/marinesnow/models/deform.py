@@ -67,6 +67,12 @@ def deform_conv2d(input, offset, weight, bias=None, stride=1, padding=0, dilatio
     return deform_conv2d_torch(input, offset, weight, bias, stride, padding, dilation, mask)
 
 
+def _raw_ok(*tensors) -> bool:
+    """:func:`deform_conv2d_native_raw` applies: no gradient wanted, no torchvision, the native kernel."""
+    return (_TV is None and not (torch.is_grad_enabled() and any(t is not None and t.requires_grad for t in tensors))
+            and _native_ok(*tensors))
+
+
 def _native_ok(*tensors) -> bool:
     ts = [t for t in tensors if t is not None]
     dt = ts[0].dtype
@@ -146,7 +152,33 @@ def deform_conv2d_native(input, offset, weight, bias=None, stride=1, padding=0, 
     # without autograd the columns die in this call: a reused buffer (see _scratch)
     scratch = not (torch.is_grad_enabled() and any(t is not None and t.requires_grad for t in (input, offset, weight, bias, mask)))
     cols = _SampleColumns.apply(x, off, m, dims, scratch)  # (B, C·K, P)
-    P = oh * ow
+    return _contract(cols, weight, bias, B, C, K, groups, cg, oh, ow)
+
+
+def deform_conv2d_native_raw(input, raw, weight, bias=None, stride=1, padding=0, dilation=1):
+    """:func:`deform_conv2d_native` without autograd, from the offset convolution's raw output
+    ``(B, 3·G·K, H_out, W_out)`` in any memory order: Δy, Δx pairs, then mask logits (whose
+    sigmoid the kernel takes), as :class:`ModulatedDeformConv2d` splits them; the same result
+    up to float rounding. Saves the split, the sigmoid and, for a channels-last convolution
+    (oneDNN's fast layout for it), the copy to NCHW."""
+    K = weight.shape[2] * weight.shape[3]
+    n = raw.shape[1] // 3
+    if raw.shape[1] != 3 * n or n % K:
+        raise ValueError(f"raw must be (B, 3·G·{K}, H_out, W_out), got {tuple(raw.shape)}")
+    offset, mask = raw.split([2 * n, n], dim=1)  # views, for their shapes only
+    (sh, sw), (ph, pw), (dh, dw), (B, C, H, W), (cout, cg, kh, kw), K, groups, (oh, ow), G = _geometry(
+        input, offset, weight, mask, stride, padding, dilation)
+    dt = input.dtype
+    cols = _scratch((B, C * K, oh * ow), dt)
+    getattr(native.library(), f"ms_dcn_forward_raw_{_NATIVE_DTYPES[dt]}")(
+        _i64((B, C, H, W, G, kh, kw, sh, sw, ph, pw, dh, dw, oh, ow)), input.data_ptr(), _i64(input.stride()),
+        raw.data_ptr(), _i64(raw.stride()), cols.data_ptr(), torch.get_num_threads())
+    return _contract(cols, weight, bias, B, C, K, groups, cg, oh, ow)
+
+
+def _contract(cols, weight, bias, B, C, K, groups, cg, oh, ow):
+    """The columns ``(B, C·K, P)`` times the weight, plus the bias: ``(B, C_out, oh, ow)``."""
+    dt, cout, P = cols.dtype, weight.shape[0], oh * ow
     if groups == 1:
         w = weight.reshape(1, cout, C * K).expand(B, cout, C * K)
         out = torch.bmm(w, cols) if bias is None else torch.baddbmm(bias.to(dt).view(1, cout, 1).expand(B, cout, P), w, cols)
@@ -253,11 +285,8 @@ def deform_conv2d_torch(input, offset, weight, bias=None, stride=1, padding=0, d
         return out.view(B, cout, oh, ow)
     # grouped convolution: all columns, then (B, groups, C/groups · K, P) against
     # (groups, C_out/groups, C/groups · K)
-    cols = torch.cat([columns(g) for g in range(G)], dim=1).reshape(B, groups, cg * K, P)
-    out = torch.matmul(weight.reshape(groups, cout // groups, cg * K), cols).reshape(B, cout, oh, ow)
-    if bias is not None:
-        out = out + bias.view(1, -1, 1, 1)
-    return out
+    return _contract(torch.cat([columns(g) for g in range(G)], dim=1).reshape(B, C * K, P), weight, bias, B, C, K,
+                     groups, cg, oh, ow)
 
 
 def deform_conv2d_simple(input, offset, weight, bias=None, stride=1, padding=0, dilation=1, mask=None):
@@ -291,13 +320,7 @@ def deform_conv2d_simple(input, offset, weight, bias=None, stride=1, padding=0, 
     cols = cols.reshape(B, G, C // G, K, oh * ow)
     if mask is not None:
         cols = cols * mask.reshape(B, G, 1, K, oh * ow).to(cols.dtype)
-    # (B, groups, C/groups · K, P) against (groups, C_out/groups, C/groups · K).
-    cols = cols.reshape(B, groups, cg * K, oh * ow)
-    out = torch.matmul(weight.reshape(groups, cout // groups, cg * K), cols)
-    out = out.reshape(B, cout, oh, ow)
-    if bias is not None:
-        out = out + bias.view(1, -1, 1, 1)
-    return out
+    return _contract(cols.reshape(B, C * K, oh * ow), weight, bias, B, C, K, groups, cg, oh, ow)
 
 
 def deform_conv2d_loop(input, offset, weight, bias=None, stride=1, padding=0, dilation=1, mask=None):
@@ -373,6 +396,10 @@ class ModulatedDeformConv2d(nn.Module):
         # not the conv's output, which has ~7x the channels (a channels-last to NCHW copy is
         # slow). A fused variant (grid straight from a channels-last conv, taps pixel-major)
         # was measured ~7% slower end to end: the matmul then needs a permuted copy.
+        if _raw_ok(x, guide, self.weight, self.bias):  # inference on the native kernel, which reads any layout:
+            # the offset conv channels-last, its fast layout in oneDNN (~1.3x at 8 -> 54 channels)
+            o = self.conv_offset(guide.contiguous(memory_format=torch.channels_last))
+            return deform_conv2d_native_raw(x, o, self.weight, self.bias, self.stride, self.padding, self.dilation)
         o = self.conv_offset(guide.contiguous())
         n = self.groups * self.weight.shape[2] * self.weight.shape[3]
         offset, mask = o.split([2 * n, n], dim=1)  # split, not slices: see deform_conv2d_torch
