@@ -67,8 +67,7 @@ def deform_conv2d(input, offset, weight, bias=None, stride=1, padding=0, dilatio
     return deform_conv2d_torch(input, offset, weight, bias, stride, padding, dilation, mask)
 
 
-def _raw_ok(*tensors) -> bool:
-    """:func:`deform_conv2d_native_raw` applies: no gradient wanted, no torchvision, the native kernel."""
+def _raw_ok(*tensors) -> bool:  # deform_conv2d_native_raw applies: no gradient wanted, no torchvision
     return (_TV is None and not (torch.is_grad_enabled() and any(t is not None and t.requires_grad for t in tensors))
             and _native_ok(*tensors))
 
@@ -156,11 +155,8 @@ def deform_conv2d_native(input, offset, weight, bias=None, stride=1, padding=0, 
 
 
 def deform_conv2d_native_raw(input, raw, weight, bias=None, stride=1, padding=0, dilation=1):
-    """:func:`deform_conv2d_native` without autograd, from the offset convolution's raw output
-    ``(B, 3·G·K, H_out, W_out)`` in any memory order: Δy, Δx pairs, then mask logits (whose
-    sigmoid the kernel takes), as :class:`ModulatedDeformConv2d` splits them; the same result
-    up to float rounding. Saves the split, the sigmoid and, for a channels-last convolution
-    (oneDNN's fast layout for it), the copy to NCHW."""
+    """:func:`deform_conv2d_native` without autograd from the offset conv's raw output ``(B, 3·G·K,
+    H_out, W_out)``, any layout: Δy, Δx pairs, then mask logits (the kernel takes their sigmoid)."""
     K = weight.shape[2] * weight.shape[3]
     n = raw.shape[1] // 3
     if raw.shape[1] != 3 * n or n % K:
@@ -399,7 +395,10 @@ class ModulatedDeformConv2d(nn.Module):
         if _raw_ok(x, guide, self.weight, self.bias):  # inference on the native kernel, which reads any layout:
             # the offset conv channels-last, its fast layout in oneDNN (~1.3x at 8 -> 54 channels)
             o = self.conv_offset(guide.contiguous(memory_format=torch.channels_last))
-            return deform_conv2d_native_raw(x, o, self.weight, self.bias, self.stride, self.padding, self.dilation)
+            y = deform_conv2d_native_raw(x, o, self.weight, self.bias, self.stride, self.padding, self.dilation)
+            # in x's layout, as a convolution's: the convolutions after it run ~1.5x faster channels-last
+            cl = x.is_contiguous(memory_format=torch.channels_last) and not x.is_contiguous()
+            return y.contiguous(memory_format=torch.channels_last) if cl else y
         o = self.conv_offset(guide.contiguous())
         n = self.groups * self.weight.shape[2] * self.weight.shape[3]
         offset, mask = o.split([2 * n, n], dim=1)  # split, not slices: see deform_conv2d_torch
