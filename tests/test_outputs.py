@@ -66,14 +66,16 @@ def test_a_stale_temp_whose_pid_was_reused_by_a_live_process_is_swept(tmp_path):
         reused = tmp_path / f".clip.tmp{sleeper.pid}.mkv"
         own = tmp_path / f".clip.tmp{os.getppid()}.mkv"  # a live process's, written after it started: kept
         own.write_bytes(b"busy")
-        live = {int(d) for d in os.listdir("/proc") if d.isdigit()}  # just before the sweep
+        live = _live_ids()  # just before the sweep
         removed = sweep_stale(tmp_path / "clip.mkv")
         assert sleeper.poll() is None and reused in removed and not reused.exists()
         assert own.exists() and own not in removed
         # what is left: files of processes that took a PID while they were being made (other
         # users of this machine), started before their file, so possibly its writer. They were
         # alive when the sweep began (not necessarily now: a short job beside this test may have
-        # ended since, which made the check "alive now" fail under a parallel make report)
+        # ended since, which made the check "alive now" fail under a parallel make report), or
+        # threads: a thread's ID answers kill(0) and /proc/ID like a process, but /proc lists
+        # only processes (a parallel make report's torch threads failed the check)
         left = [int(p.name.split("tmp")[1].split(".")[0]) for p in tmp_path.iterdir() if p != own]
         assert set(left) <= live, sorted(set(left) - live)
     finally:
@@ -130,3 +132,16 @@ def test_an_ignored_sigint_stays_ignored(tmp_path):
 def test_temporary_path_keeps_folder_and_suffix(tmp_path):
     tmp = temporary_path(tmp_path / "a.b.mkv")
     assert tmp.parent == tmp_path and tmp.name == f".a.b.tmp{os.getpid()}.mkv"
+
+
+def _live_ids() -> set[int]:
+    """The IDs of the live processes and of all their threads."""
+    ids = set()
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            ids.add(int(d))
+            try:
+                ids.update(int(t) for t in os.listdir(f"/proc/{d}/task"))
+            except OSError:  # ended meanwhile
+                pass
+    return ids
