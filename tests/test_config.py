@@ -117,6 +117,13 @@ def test_heavier_snow_is_part_of_a_runs_identity_and_the_default_keeps_old_finge
     old = hashlib.sha256(json.dumps({"train": ident, "data": "x"}, sort_keys=True).encode()).hexdigest()[:16]
     assert base.fingerprint("x") == old == TrainConfig.from_dict({"snow": {"gain": [1, 1]}}).fingerprint("x")
     heavy = TrainConfig.from_dict({"snow": {"layers": 2}})
-    assert heavy.snow == {"gain": [1.0, 1.0], "layers": 2, "floor": 8}
+    assert heavy.snow == {"gain": [1.0, 1.0], "layers": 2, "floor": 8, "free": 0.0, "overlay": 0.0}
     assert heavy.fingerprint("x") != old
     assert TrainConfig.from_dict({"snow": {"gain": [1, 2]}}).fingerprint("x") not in (old, heavy.fingerprint("x"))
+    # heavier snow as it was fingerprinted before the hard negatives (snow.free, snow.overlay) existed
+    ident = {k: heavy.to_dict()[k] for k in TrainConfig.IDENTITY}
+    ident["snow"] = {"gain": [1.0, 1.0], "layers": 2, "floor": 8}
+    before = hashlib.sha256(json.dumps({"train": ident, "data": "x"}, sort_keys=True).encode()).hexdigest()[:16]
+    assert heavy.fingerprint("x") == before
+    hard = [TrainConfig.from_dict({"snow": {"layers": 2, k: 0.25}}).fingerprint("x") for k in ("free", "overlay")]
+    assert len({before, *hard}) == 3

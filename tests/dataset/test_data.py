@@ -204,3 +204,74 @@ def test_heavier_snow_is_a_gain_times_a_sum_of_real_mask_layers(world):
     assert all(np.array_equal(a, b) for a, b in zip(test.frames_of(5), ref.frames_of(5)))  # training items only
     with pytest.raises(ValueError, match="snow"):
         make(world, split="train", snow={"gain": [2.0, 1.0], "layers": 1})
+
+
+def test_snow_free_items_are_their_clean_frames_and_the_rest_stay_as_they_were(world):
+    plain = make(world, split="train", frames=3, crop=24, seed=4, snow={"gain": [1.5, 1.5], "layers": 2})
+    free = make(world, split="train", frames=3, crop=24, seed=4,
+                snow={"gain": [1.5, 1.5], "layers": 2, "free": 0.5})
+    zero = make_zero_snow(world, frames=3, crop=24, seed=4)
+    kinds = []
+    for i in range(len(plain)):
+        (s0, t0), (s1, t1) = plain.frames_of(i), free.frames_of(i)
+        assert np.array_equal(t0, t1) and free.window(i) == plain.window(i)
+        if np.array_equal(s0, s1):
+            kinds.append("snow")
+            continue
+        kinds.append("free")
+        # no snow: the centre input is the target, and the neighbours are the clean neighbours
+        # (the plain item's frames minus their snow cannot be recovered where it clipped, so
+        # compare with the same item of a dataset that has no snow layer at all: zero masks)
+        assert np.array_equal(s1[1], t1)
+        assert np.array_equal(zero.frames_of(i)[0], s1)
+    assert 0.3 < kinds.count("free") / len(kinds) < 0.7  # about the share asked for
+    everything = make(world, split="train", frames=3, crop=24, seed=4, snow={"free": 1.0})
+    assert all(np.array_equal(everything.frames_of(i)[0][1], everything.frames_of(i)[1]) for i in range(0, 80, 7))
+    test = make(world, split="test", frames=3, snow={"free": 1.0, "overlay": 1.0})
+    ref = make(world, split="test", frames=3)
+    assert all(np.array_equal(a, b) for a, b in zip(test.frames_of(3), ref.frames_of(3)))  # training items only
+    for bad in ({"free": 1.5}, {"overlay": -0.1}):
+        with pytest.raises(ValueError, match="free and overlay"):
+            make(world, split="train", snow=bad)
+
+
+def make_zero_snow(world, **kw):
+    tmp, clean, masks = world
+    zeros = {k: np.zeros_like(v) for k, v in masks.items()}
+    return PairDataset(tmp / "manifest.parquet", tmp / "sequences.parquet", clean, zeros, split="train", **kw)
+
+
+def test_overlays_are_burnt_into_input_and_target_alike_and_their_digits_change(world):
+    plain = make(world, split="train", frames=5, crop=48, seed=2)
+    ov = make(world, split="train", frames=5, crop=48, seed=2, snow={"overlay": 1.0})
+    zero = make_zero_snow(world, frames=5, crop=48, seed=2)
+    zero_ov = make_zero_snow(world, frames=5, crop=48, seed=2, snow={"overlay": 1.0})
+    rs = rows(world, "train")
+    for i in range(0, len(plain), 9):
+        (s0, t0), (s1, t1) = plain.frames_of(i), ov.frames_of(i)
+        text = np.any(t1 != t0, axis=-1)
+        assert text.any(), f"item {i}: no overlay drawn"
+        # the snow is composited over the text: snowy - target is the same snow layer as without it
+        m = world[2][rs[i]["mask"]][rs[i]["mask_frame"]]
+        cx, cy, cw, ch = ov.window(i)
+        layer = m[cy:cy + ch, cx:cx + cw].astype(np.int16)
+        want = np.clip(t1.astype(np.int16) + layer, 0, 255)
+        assert np.array_equal(s1[2].astype(np.int16), want)
+        assert np.array_equal(s1[2][~text], s0[2][~text])  # off the text, the input is the plain item's
+        # the timecode's frame digits differ between frames; the text is the same draw otherwise
+        z, z_ov = zero.frames_of(i)[0], zero_ov.frames_of(i)[0]
+        drawn = [np.any(z_ov[k] != z[k], axis=-1) for k in range(5)]
+        assert all(d.any() for d in drawn)
+        assert not np.array_equal(drawn[1], drawn[2]) or not np.array_equal(drawn[2], drawn[3])
+
+
+def test_an_overlay_timecode_counts_frames_and_carries_over():
+    from marinesnow.dataset.overlay import FPS, overlay_spec
+
+    o = overlay_spec(np.random.default_rng(3), 96, 96)
+    h, m, s, f = (int(v) for v in o.lines(0)[0].split(":"))
+    total = ((h * 60 + m) * 60 + s) * FPS + f
+    for t in (-2, -1, 1, 2, FPS, 3600 * FPS):
+        h2, m2, s2, f2 = (int(v) for v in o.lines(t)[0].split(":"))
+        assert (((h2 * 60 + m2) * 60 + s2) * FPS + f2) % (24 * 3600 * FPS) == (total + t) % (24 * 3600 * FPS)
+        assert 0 <= f2 < FPS and 0 <= s2 < 60 and 0 <= m2 < 60

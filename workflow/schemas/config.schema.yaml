@@ -587,6 +587,8 @@ properties:
                 description: "[low, high]: the snow layer's gain, drawn uniformly per item"
               layers: {type: integer, minimum: 1, maximum: 3, default: 1, description: "at most this many snow layers per item (drawn uniformly in 1..layers)"}
               floor: {type: number, minimum: 0, maximum: 64, default: 8, description: "grey levels of the layer that the gain leaves alone (the masks' sensor noise); the gain scales the contrast above it"}
+              free: {type: number, minimum: 0, maximum: 1, default: 0.0, description: "share of training items with no snow at all (input = target): hard negatives that teach the model to leave a frame without snow as it is"}
+              overlay: {type: number, minimum: 0, maximum: 1, default: 0.0, description: "share of training items with burnt-in text (a timecode whose frame digits change every frame, a depth and heading line) in both the input frames and the target: bright, thin, transient and not snow (dataset/overlay.py)"}
       test_crop:
         type: [integer, "null"]
         minimum: 8

@@ -12,6 +12,9 @@ colour transform of the clean frames — brightness, white balance, gamma, offse
 item applied before the snow is composited, so ``snowy − clean`` stays the exact snow layer —
 drawn from
 ``SeedSequence([seed, epoch, i])`` (so workers and reruns agree; call :meth:`set_epoch`);
+``snow`` can make the snow heavier and add hard negatives: a share of items with no snow
+(``free``) and a share with burnt-in text in input and target alike (``overlay``,
+:mod:`marinesnow.dataset.overlay`);
 test items are deterministic: the centre crop, or the whole patch if ``crop`` is None.
 
 Frames come from memory-mapped stores (:mod:`marinesnow.store`): only the cropped windows of
@@ -30,6 +33,7 @@ import torch
 
 from ..errors import UserError
 from .compose import add_snow, mask_frame_index
+from .overlay import Overlay, burn, overlay_spec
 from .store import open_store
 
 
@@ -73,6 +77,11 @@ class PairDataset(torch.utils.data.Dataset):
             raise ValueError(f"snow needs gain [low, high] with 0 <= low <= high, layers >= 1 and floor >= 0, "
                              f"got {snow!r}")
         self.snow = (gain, layers, floor) if self.train and (gain != (1.0, 1.0) or layers > 1) else None
+        # hard negatives, training items only: a share with no snow at all, a share with burnt-in text
+        free, overlay = (float((snow or {}).get(k, 0.0)) for k in ("free", "overlay"))
+        if not (0 <= free <= 1 and 0 <= overlay <= 1):
+            raise ValueError(f"snow needs free and overlay shares in [0, 1], got {snow!r}")
+        self.free, self.overlay = (free, overlay) if self.train else (0.0, 0.0)
         self.seed, self.epoch = seed, 0
         self._store_paths = None
 
@@ -142,13 +151,29 @@ class PairDataset(torch.utils.data.Dataset):
         js = np.clip(np.arange(j - self.radius, j + self.radius + 1), 0, q["length"] - 1)
         mts = mask_frame_index(js, q["mask_start"], q["mask_length"], q["continuation"])
         lut = colour_lut(self._rng(i, 2), self.colour) if self.colour else None
+        no_snow, text = self._hard_negative(i, cw, ch)
         snowy = np.empty((len(js), ch, cw, 3), np.uint8)
-        layer = self._snow_layer(i, mask, mts, cx, cy, cw, ch) if self.snow else None
+        layer = self._snow_layer(i, mask, mts, cx, cy, cw, ch) if self.snow and not no_snow else None
         for k, (jj, mt) in enumerate(zip(js, mts)):
-            add_snow(_recolour(clean[q["clean_start"] + jj, y0:y0 + ch, x0:x0 + cw], lut),
-                     mask[mt, cy:cy + ch, cx:cx + cw] if layer is None else layer[k], out=snowy[k])
+            src = _recolour(clean[q["clean_start"] + jj, y0:y0 + ch, x0:x0 + cw], lut)
+            if text is not None:  # a copy: the store is a read-only memory map
+                src = burn(np.array(src), text, k - self.radius)
+            if no_snow:
+                snowy[k] = src
+            else:
+                add_snow(src, mask[mt, cy:cy + ch, cx:cx + cw] if layer is None else layer[k], out=snowy[k])
         target = np.array(_recolour(clean[q["clean_start"] + j, y0:y0 + ch, x0:x0 + cw], lut))
+        if text is not None:
+            burn(target, text, 0)
         return snowy, target
+
+    def _hard_negative(self, i: int, cw: int, ch: int) -> tuple[bool, Overlay | None]:
+        """Whether item ``i`` goes without snow (``snow.free``) and its burnt-in overlay, if any
+        (``snow.overlay``): drawn from streams of their own, so other items' draws stay as they are."""
+        if not (self.free or self.overlay):
+            return False, None
+        u = self._rng(i, 4).random(2)
+        return bool(u[0] < self.free), (overlay_spec(self._rng(i, 5), cw, ch) if u[1] < self.overlay else None)
 
     def _snow_layer(self, i: int, mask: np.ndarray, mts: np.ndarray, cx: int, cy: int, cw: int, ch: int) -> np.ndarray:
         """Item ``i``'s heavier snow, ``(T, ch, cw, 3)`` int16.

@@ -120,5 +120,7 @@ class TrainConfig:
         ident = {k: self.to_dict()[k] for k in self.IDENTITY}
         if ident["snow"] == {**_SNOW, "gain": [float(g) for g in _SNOW["gain"]]}:
             del ident["snow"]  # the default: runs from before the key keep their fingerprint
+        elif not any(ident["snow"].get(k) for k in ("free", "overlay")):  # runs from before these keys
+            ident["snow"] = {k: v for k, v in ident["snow"].items() if k not in ("free", "overlay")}
         text = json.dumps({"train": ident, "data": data_id}, sort_keys=True)
         return hashlib.sha256(text.encode()).hexdigest()[:16]
