@@ -3,6 +3,10 @@
 # Needs the demo's frame and mask stores (`make` builds them: results/store/clean/, results/masks/)
 # and the SUBVO frames beside the repository (../shared/data/subvo, read in place, never copied).
 #
+# Stop 29 (2026-12-22) reran this file on 2 threads (53 min): validation PSNR 35.45, 35.44, 35.45,
+# 35.45, 35.25, 35.66, 34.41, 36.11 at steps 400..3200 (not E's: the trajectory wanders with the
+# thread count); its checkpoint average is near the identity (+0.06 dB on the recipe's items), so
+# stage 2 with hard negatives (config/pretrain-hardneg.yaml) starts from its last step, model_last.pt.
 # NOT SHIPPED: the shipped weights are still the identity of the 300-step recipe recorded in
 # resources/weights/tiny.json (`--check` rebuilds from that JSON's recipe, not from this file).
 # This file is the best candidate so far (2026-12-15, stop 23), run E: out of domain it passes
@@ -171,7 +175,7 @@ train:
   val_every: 400
   checkpoint_every: 200
   keep_checkpoints: 0
-  threads: 1
+  threads: 2
   loss:
     kind: harmless
     alpha: 1.0

@@ -54,7 +54,7 @@ def overlay_spec(rng: np.random.Generator, w: int, h: int) -> Overlay:
     """A random overlay for a ``w × h`` crop: font, size, colour, outline, position (the
     timecode's last digits inside the crop) and a second line (depth and heading) in half the
     items."""
-    scale = float(rng.uniform(0.3, 0.65))
+    scale = float(rng.uniform(0.22, 0.65))  # down to the few-pixel timestamps of 640-px-wide footage
     font = FONTS[int(rng.integers(len(FONTS)))]
     if font == cv2.FONT_HERSHEY_PLAIN:
         scale *= 1.6  # the plain font is drawn smaller at the same scale
