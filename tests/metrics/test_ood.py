@@ -149,8 +149,8 @@ def test_shipped_weights_leave_snow_free_frames_alone():
 
 
 @pytest.mark.xfail(reason="the shipped tiny weights are the identity (their gate closed in 300 CPU steps); the "
-                          "best candidate (config/pretrain-finetune.yaml, stage 2 of config/pretrain.yaml) gains "
-                          "+2.44 dB here, but changes up to 0.32 % of snow-free frames, so it is not shipped",
-                   strict=False)
+                          "best candidate (resources/candidates/tiny-hardneg.pt, config/pretrain-hardneg.yaml) gains "
+                          "+2.17 dB here, but changes up to 0.021 % of snow-free frames (the bar is 0.01 %), so it is "
+                          "not shipped", strict=False)
 def test_shipped_weights_gain_2db_out_of_domain(ood_rows):
     assert summarize([r for r in ood_rows if r["strength"] == 1.0])["mean_psnr_gain_db"] >= 2.0

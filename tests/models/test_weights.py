@@ -30,3 +30,15 @@ def test_missing_and_corrupt_weights_are_one_line_naming_the_file(tmp_path):
     with pytest.raises(UserError, match=r"tiny\.pt: is corrupt") as err:
         shipped_weights("tiny", tmp_path)
     assert "\n" not in str(err.value)
+
+
+def test_the_kept_candidate_loads_matches_its_json_and_is_not_the_shipped_model():
+    """resources/candidates/: trained weights that are not shipped (they miss a bar), kept so that
+    no session has to retrain them; each must load through the same sha256 check."""
+    folder = WEIGHTS_DIR.parent / "candidates"
+    pt = shipped_weights("tiny-hardneg", folder)  # the sha256 check against its JSON
+    info = json.loads((folder / "tiny-hardneg.json").read_text())
+    assert info["status"].startswith("NOT SHIPPED") and info["sha256"] != json.loads(
+        (WEIGHTS_DIR / "tiny.json").read_text())["sha256"]
+    model = load_model(pt)
+    assert model.config == ModelConfig.from_dict(info["model_config"]) and model.config.snow_cues
