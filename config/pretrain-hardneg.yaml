@@ -6,8 +6,9 @@
 # src/marinesnow/dataset/overlay.py); the model is the mean of its checkpoints 200-1000.
 #   PYTHONPATH=src python -m marinesnow.train.pretrain --config config/pretrain.yaml --out results/pretrain
 #   PYTHONPATH=src python -m marinesnow.train.pretrain --config config/pretrain-hardneg.yaml --out results/pretrain-hardneg
-# Measured (stage 1 on 2 threads, 53 min; this stage on 1 thread beside another run, 20 min):
-# validation PSNR 36.29, 36.41, 36.49, 36.57 at steps 200..800 (input 35.44).
+# Measured (stage 1 on 2 threads, 51 min of training; this stage on 1 thread beside another run,
+# 17 min): validation PSNR 36.29, 36.41, 36.49, 36.57, 36.42 at steps 200..1000 (input 35.44),
+# the checkpoint average 36.47.
 # tests/metrics/test_ood.py's sets: full strength +2.17 dB mean, +0.67 worst, colour shift 0.07;
 # a quarter of the snow +0.01 / +0.00; snow-free SUBVO windows 0.008 % of a frame mean, 0.021 %
 # worst, and of that all but 4 pixels (0.0017 %) are on SUBVO's burnt-in timestamp (the seconds

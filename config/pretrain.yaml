@@ -3,7 +3,7 @@
 # Needs the demo's frame and mask stores (`make` builds them: results/store/clean/, results/masks/)
 # and the SUBVO frames beside the repository (../shared/data/subvo, read in place, never copied).
 #
-# Stop 29 (2026-12-22) reran this file on 2 threads (53 min): validation PSNR 35.45, 35.44, 35.45,
+# Stop 29 (2026-12-22) reran this file on 2 threads (51 min of training): validation PSNR 35.45, 35.44, 35.45,
 # 35.45, 35.25, 35.66, 34.41, 36.11 at steps 400..3200 (not E's: the trajectory wanders with the
 # thread count); its checkpoint average is near the identity (+0.06 dB on the recipe's items), so
 # stage 2 with hard negatives (config/pretrain-hardneg.yaml) starts from its last step, model_last.pt.
