@@ -19,6 +19,10 @@
 #   free 0.40, overlay 0.3, pos_weight 1: +1.62 dB / 0.011 %
 #   free 0.35, overlay 0.3, pos_weight 2: +1.96 dB / 0.020 %
 #   this file (free 0.25, overlay 0.5, fonts down to 0.22): +2.17 dB / 0.021 %, 4 scene pixels
+# Both remaining marks (the timestamp in the top-left corner, a rim spot at the right edge) are
+# frame-border effects: with the frames reflected by 16 px on every side at inference and cropped
+# after, this model scores +2.14 dB mean, +0.64 worst, quarter +0.06 / +0.00, snow-free 0.0030 %
+# worst, which passes every bar of tests/metrics/test_ood.py (not yet in the product's enhancer).
 dataset:
   augment:
     colour:
