@@ -224,6 +224,8 @@ stages:
       - src/marinesnow/clips
       - src/marinesnow/dataset/__init__.py
       - src/marinesnow/dataset/compose.py
+      - src/marinesnow/enhance/__init__.py
+      - src/marinesnow/enhance/tiling.py   # metrics.ood's model_enhancer mirrors the border as enhance does
       - src/marinesnow/metrics
       - src/marinesnow/train/__init__.py
       - src/marinesnow/train/log.py

@@ -14,7 +14,7 @@ from marinesnow.clips import video
 from marinesnow.enhance import baselines, registry
 from marinesnow.enhance import method as em
 from marinesnow.enhance import sequence as enhance
-from marinesnow.enhance.tiling import tile_starts, tiled_apply
+from marinesnow.enhance.tiling import crop_border, reflect_border, tile_boxes, tile_starts, tiled_apply
 from marinesnow.errors import UserError
 
 rng = np.random.default_rng(7)
@@ -180,8 +180,8 @@ def _tiny(seed=0, **over):
     return model
 
 
-@pytest.mark.parametrize("cues", [False, True])
-def test_streaming_features_equal_window_by_window_and_are_computed_once(cues):
+@pytest.mark.parametrize("cues,border", [(False, 0), (True, 0), (True, 6)])
+def test_streaming_features_equal_window_by_window_and_are_computed_once(cues, border):
     from marinesnow.enhance.model import StreamingTiledModel
 
     model = _tiny(depths=[1, 1], heads=[2, 2], snow_cues=cues)
@@ -195,21 +195,57 @@ def test_streaming_features_equal_window_by_window_and_are_computed_once(cues):
         for f in frames:
             for y, x in rng.integers(0, (38, 70), (12, 2)):
                 f[y:y + 2, x:x + 2] = 250
-    stream = StreamingTiledModel(model, tile=32, overlap=8, batch=2)  # 2x3 tiles, 3 batches
+    stream = StreamingTiledModel(model, tile=32, overlap=8, batch=2, border=border)  # 2x3 tiles (2x4 with the border)
     with torch.inference_mode():
         for idx, win in em.windows(iter(frames), 5, indices=True):
             x = torch.from_numpy(win).permute(0, 3, 1, 2).float() / 127.5 - 1.0
             got = stream(x, idx)
-            want = tiled_apply(model, x, 32, 8, 2)
-            assert (got - want).abs().max().item() < 1e-5
+            want = tiled_apply(model, x, 32, 8, 2, border=border)
+            assert got.shape == x.shape[1:] and (got - want).abs().max().item() < 1e-5
             assert set(stream.cache) == set(idx)  # frames that left the window are gone
-    assert stream.computed == 6 * 3  # each frame's features once per tile batch
+    batches = -(-len(tile_boxes(40 + 2 * border, 72 + 2 * border, 32, 8)[0]) // 2)
+    assert batches == (3 if border == 0 else 4)
+    assert stream.computed == 6 * batches  # each frame's features once per tile batch
     # another video through the same stream: its frames are not mistaken for the cached ones
     other = [f[::-1].copy() for f in frames[:2]]
     with torch.inference_mode():
         for idx, win in em.windows(iter(other), 5, indices=True):
             x = torch.from_numpy(win).permute(0, 3, 1, 2).float() / 127.5 - 1.0
-            assert (stream(x, idx) - tiled_apply(model, x, 32, 8, 2)).abs().max().item() < 1e-5
+            assert (stream(x, idx) - tiled_apply(model, x, 32, 8, 2, border=border)).abs().max().item() < 1e-5
+
+
+@pytest.mark.parametrize("shape,border", [((2, 3, 9, 13), 4), ((3, 5, 6), 2), ((1, 3, 4, 30), 9), ((3, 8, 8), 0)])
+def test_reflect_border_is_numpys_reflect_and_crops_back(shape, border):
+    x = torch.rand(shape)
+    got, b = reflect_border(x, border)
+    assert b == min(border, shape[-2] - 1, shape[-1] - 1)  # a reflection reaches at most size - 1
+    pad = [(0, 0)] * (len(shape) - 2) + [(b, b), (b, b)]
+    assert np.array_equal(got.numpy(), np.pad(x.numpy(), pad, mode="reflect"))
+    assert torch.equal(crop_border(got, b), x)
+
+
+def test_a_mirrored_border_is_the_model_on_the_mirrored_frame_and_keeps_its_edge():
+    # A zero-padded 7x7 box blur: the frame's outer 3 px see the zero padding (a dark rim),
+    # as a trained network's edge pixels see its zero padding.
+    blur = torch.nn.Conv2d(6, 3, 7, padding=3, bias=False)
+    with torch.no_grad():
+        blur.weight.zero_()
+        for c in range(3):
+            blur.weight[c, 3 + c] = 1.0 / 49  # the second frame's channel c, blurred
+
+    def fn(x):  # (B, T, 3, h, w) -> (B, 3, h, w)
+        return blur(x.flatten(1, 2))
+
+    frames = torch.rand(2, 3, 70, 110) * 2 - 1
+    mirrored = torch.from_numpy(np.pad(frames.numpy(), ((0, 0), (0, 0), (5, 5), (5, 5)), mode="reflect"))
+    with torch.no_grad():
+        want = fn(mirrored[None])[0, :, 5:-5, 5:-5]  # the slow obvious reference
+        for tile, overlap in ((200, 0), (48, 24)):  # one tile, and 3x4 tiles
+            got = tiled_apply(fn, frames, tile, overlap, batch=2, border=5)
+            assert got.shape == (3, 70, 110) and (got - want).abs().max().item() < 1e-5
+        flat = torch.full((2, 3, 40, 60), 0.5)  # a flat frame: the blur must leave it as it is
+        assert (tiled_apply(fn, flat, 200, 0, border=0) - 0.5).abs().max().item() > 0.1  # the rim
+        assert (tiled_apply(fn, flat, 200, 0, border=3) - 0.5).abs().max().item() < 1e-6
 
 
 def test_model_method_with_and_without_feature_cache(tmp_path):

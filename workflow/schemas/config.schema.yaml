@@ -103,6 +103,15 @@ $defs:
             ~40 px in and the feathering gives its outer quarter no weight, so tiled equals
             untiled within 1e-4 (at 32 it was measured 0.29 off)
         batch: {type: integer, minimum: 1, default: 1, description: "tiles per forward pass"}
+        border:
+          type: integer
+          minimum: 0
+          default: 16
+          description: >
+            each frame is first mirrored this many pixels out on every side (cropped after), so
+            the model's zero padding is not at the scene's edge: the hard-negative candidate
+            changed snow-free frames 0.021 % as is, 0.003 % with 16 (0.004 % with 32). Tiles
+            cover the larger frame: a W x H frame is one tile if tile >= W + 2 border
         cache: {type: boolean, default: true, description: "reuse each frame's features across the windows it is in"}
         device: {type: string, pattern: '^(cpu|cuda(:\d+)?)$', description: "cpu, cuda, cuda:1 ... (default: cuda if available)"}
     external:

@@ -15,7 +15,7 @@ from ..models.checkpoint import load_model
 from ..models.runtime import keep_freed_memory
 from ..models.weights import shipped_weights
 from .method import Method
-from .tiling import blend, tiled_apply
+from .tiling import blend, crop_border, reflect_border, tiled_apply
 
 
 def frame_fingerprint(frame: torch.Tensor) -> tuple:
@@ -29,15 +29,15 @@ class StreamingTiledModel:
 
     Call it with consecutive windows ``(T, C, H, W)`` (float, the model's range) and their
     frame indices (``windows(..., indices=True)``); it returns ``(C, H, W)`` float32, equal to
-    ``tiled_apply(model, window, …)`` up to float rounding. Per batch of tiles it keeps the
+    ``tiled_apply(model, window, …, border=border)`` up to float rounding. Per batch of tiles it keeps the
     :meth:`~marinesnow.models.bvimamba.BVIMamba.frame_features` of the frames of the current
     window and drops those of frames that left it, so memory is bounded by ``T`` frames'
     features, whatever the video's length. A cached frame whose pixels differ from the frame
     now given under its index (another video through the same method) is computed afresh.
     """
 
-    def __init__(self, model, tile: int, overlap: int, batch: int = 1):
-        self.model, self.tile, self.overlap, self.batch = model, tile, overlap, batch
+    def __init__(self, model, tile: int, overlap: int, batch: int = 1, border: int = 0):
+        self.model, self.tile, self.overlap, self.batch, self.border = model, tile, overlap, batch, border
         self.cache: dict[int, dict[int, list[torch.Tensor]]] = {}  # frame index -> tile batch -> features
         self.fingerprints: dict[int, tuple] = {}
         self.computed = 0  # frame-feature computations (per tile batch), for tests and logs
@@ -55,6 +55,7 @@ class StreamingTiledModel:
         for j in [j for j in self.fingerprints if j not in keep]:  # frames that left the window
             self.cache.pop(j, None)
             del self.fingerprints[j]
+        window, b = reflect_border(window, self.border)
         _, _, h, w = window.shape
         th, tw = min(self.tile, h), min(self.tile, w)
         centre = len(indices) // 2
@@ -75,7 +76,7 @@ class StreamingTiledModel:
                 window_tiles = torch.stack([tiles(t, chunk) for t in range(len(indices))], dim=1)
             return self.model.forward_features(feats, tiles(centre, chunk), window_tiles)
 
-        return blend(run_chunk, h, w, self.tile, self.overlap, self.batch, window.device)
+        return crop_border(blend(run_chunk, h, w, self.tile, self.overlap, self.batch, window.device), b)
 
 
 def model_method(name: str, spec: dict):
@@ -84,7 +85,8 @@ def model_method(name: str, spec: dict):
     Without a ``checkpoint`` the shipped pre-trained weights run
     (:func:`marinesnow.models.weights.shipped_weights`), so a user cleans a video with one command.
     ``cache`` (default true): reuse each frame's features across the windows it is part of
-    (:class:`StreamingTiledModel`); false runs the whole model on every window.
+    (:class:`StreamingTiledModel`); false runs the whole model on every window. ``border``:
+    each frame is mirrored that many pixels out first (:func:`~.tiling.reflect_border`).
     """
     if not spec.get("checkpoint"):
         spec = {**spec, "checkpoint": str(shipped_weights())}
@@ -94,10 +96,10 @@ def model_method(name: str, spec: dict):
     model = load_model(spec["checkpoint"], map_location=device).eval().to(device)
     t = int(model.num_frames)
     tile, overlap, batch = int(spec["tile"]), int(spec["overlap"]), int(spec["batch"])
-    cache = bool(spec["cache"])
+    cache, border = bool(spec["cache"]), int(spec["border"])
     amp = device.type == "cuda"
     amp_dtype = torch.bfloat16 if amp and torch.cuda.is_bf16_supported() else torch.float16
-    stream = StreamingTiledModel(model, tile, overlap, batch) if cache else None
+    stream = StreamingTiledModel(model, tile, overlap, batch, border) if cache else None
 
     def run(window: np.ndarray, indices=None) -> np.ndarray:
         x = torch.from_numpy(window).to(device).permute(0, 3, 1, 2).float() / 127.5 - 1.0
@@ -105,7 +107,7 @@ def model_method(name: str, spec: dict):
             if stream is not None and indices is not None:
                 y = stream(x, indices)
             else:
-                y = tiled_apply(model, x, tile, overlap, batch)
+                y = tiled_apply(model, x, tile, overlap, batch, border=border)
         img = ((y.clamp(-1, 1) + 1.0) * 127.5).round().to(torch.uint8)
         return img.permute(1, 2, 0).cpu().numpy()
 

@@ -3,7 +3,9 @@
 A frame of any size is covered by ``tile``×``tile`` windows overlapping by at least
 ``overlap`` pixels; each window of the ``T``-frame input is enhanced on its own (in batches),
 and the outputs are blended with weights that ramp linearly across the middle of each
-overlap (and stay 1 at the frame border), so there are no seams.
+overlap (and stay 1 at the frame border), so there are no seams. Tiles inside the frame see
+their neighbours' pixels; at the frame's own edge :func:`reflect_border` gives the model mirrored
+context (``border``), so the outermost pixels are not where its zero padding begins.
 """
 
 from __future__ import annotations
@@ -13,6 +15,30 @@ from collections.abc import Callable
 
 import numpy as np
 import torch
+import torch.nn.functional as F
+
+
+def reflect_border(frames: torch.Tensor, border: int) -> tuple[torch.Tensor, int]:
+    """``frames`` ``(..., H, W)`` mirrored ``border`` pixels out on every side (the edge pixel not
+    repeated, NumPy's ``reflect``), and the border used: at most ``min(H, W) - 1``, which a
+    reflection allows. Crop the result with ``[..., b:-b, b:-b]`` (nothing when ``b`` is 0).
+
+    Why: a network zero-pads at its input's edge, so pixels within its receptive field of the
+    frame's border see an edge that is not in the scene. The hard-negative candidate changed
+    snow-free frames only there (0.021 % of pixels, a 32-px spot at the right edge and the
+    timestamp at the top); with a 16-px mirrored border it changed 0.003 %.
+    """
+    b = max(0, min(int(border), frames.shape[-2] - 1, frames.shape[-1] - 1))
+    if b == 0:
+        return frames, 0
+    h, w = frames.shape[-2:]
+    padded = F.pad(frames.reshape(-1, 1, h, w), (b, b, b, b), mode="reflect")
+    return padded.reshape((*frames.shape[:-2], h + 2 * b, w + 2 * b)), b
+
+
+def crop_border(x: torch.Tensor, b: int) -> torch.Tensor:
+    """``x`` ``(..., H + 2b, W + 2b)`` without its ``b``-pixel border."""
+    return x[..., b:x.shape[-2] - b, b:x.shape[-1] - b] if b else x
 
 
 def tile_starts(size: int, tile: int, overlap: int) -> list[int]:
@@ -83,19 +109,22 @@ def blend(run_chunk: Callable[[int, list[tuple[int, int]]], torch.Tensor], h: in
 
 
 def tiled_apply(fn: Callable[[torch.Tensor], torch.Tensor], frames: torch.Tensor, tile: int,
-                overlap: int, batch: int = 4, feather: bool = True) -> torch.Tensor:
+                overlap: int, batch: int = 4, feather: bool = True, border: int = 0) -> torch.Tensor:
     """Apply ``fn`` to ``frames`` ``(T, C, H, W)`` tile by tile; return ``(C_out, H, W)`` float32.
-    ``feather=False``: hard cuts between tiles (for comparison only).
+    ``feather=False``: hard cuts between tiles (for comparison only). ``border``: the frames are
+    first mirrored that far out (:func:`reflect_border`), the tiles cover the larger frame, and
+    the output is cropped back.
 
     ``fn`` takes ``(B, T, C, h, w)`` and returns ``(B, C_out, h, w)``.
     """
+    frames, b = reflect_border(frames, border)
     _, _, h, w = frames.shape
     th, tw = min(tile, h), min(tile, w)
 
     def run_chunk(_k, chunk):
         return fn(torch.stack([frames[:, :, y:y + th, x:x + tw] for y, x in chunk]))
 
-    return blend(run_chunk, h, w, tile, overlap, batch, frames.device, feather)
+    return crop_border(blend(run_chunk, h, w, tile, overlap, batch, frames.device, feather), b)
 
 
 def seam_step(diff: torch.Tensor, reference: torch.Tensor, tile: int, overlap: int) -> float:

@@ -174,14 +174,23 @@ def oracle_gains(items: list[OodItem], thresholds=(10, 20, 30, 60)) -> list[dict
     return rows
 
 
-def model_enhancer(model, device: str = "cpu"):
-    """``(T, h, w, 3)`` uint8 → ``(h, w, 3)`` uint8 with a BVI-Mamba (untiled; the items are small)."""
+def model_enhancer(model, device: str = "cpu", border: int | None = None):
+    """``(T, h, w, 3)`` uint8 → ``(h, w, 3)`` uint8 with a BVI-Mamba (untiled; the items are small),
+    each frame mirrored ``border`` pixels out first as the ``model`` method does
+    (:func:`marinesnow.enhance.tiling.reflect_border`; default: the schema's)."""
     import torch  # noqa: PLC0415
+
+    from .. import config as msconfig  # noqa: PLC0415
+    from ..enhance.tiling import crop_border, reflect_border  # noqa: PLC0415
+
+    if border is None:
+        border = msconfig.schema()["$defs"]["methods"]["model"]["properties"]["border"]["default"]
 
     @torch.no_grad()
     def run(frames: np.ndarray) -> np.ndarray:
         x = torch.from_numpy(np.ascontiguousarray(frames)).permute(0, 3, 1, 2).float().div(127.5).sub(1)
-        y = model(x.unsqueeze(0).to(device))[0]
+        x, b = reflect_border(x, border)
+        y = crop_border(model(x.unsqueeze(0).to(device))[0], b)
         return ((y.clamp(-1, 1) + 1) * 127.5).round().byte().permute(1, 2, 0).cpu().numpy()
 
     return run
