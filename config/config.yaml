@@ -144,8 +144,8 @@ enhance:
     median_spatial: {k: 5}
     median_adaptive: {max_k: 7}
     median_temporal: {k: 3, frames: 3}         # spatio-temporal median (Cyganek & Gongola 2018)
-    # tile 672: a 640x360 frame with its mirrored 16-px border (the schema's `border`, against the
-    # model's own edge effect) is one tile (the tiny model needs ~1.7 GB there), so no pixel is
+    # tile 672: a 640x360 frame with its mirrored border (the schema's `border`, against the
+    # model's own edge effect: 672x384) is one tile (the tiny model needs ~1.6 GB there), so no pixel is
     # computed twice; 448/192 (the schema's default, for larger frames) ran 2 tiles, 1.4x the pixels.
     # overlap 192: where frames are tiled, a tile's edge effect (~40 px deep) falls where the
     # feathering gives it no weight (its outer quarter), so tiled = untiled within 1e-4 (2e-5 measured)

@@ -82,7 +82,7 @@ def test_cli_and_workflow_build_the_same_methods(path):
 def test_every_kind_has_a_schema_and_defaults():
     assert kinds() == ["none", "median_spatial", "median_adaptive", "median_temporal", "model", "external"]
     model = method_settings("m", {"kind": "model", "checkpoint": "x.pt"})
-    assert (model["tile"], model["overlap"], model["batch"], model["border"], model["cache"]) == (448, 192, 1, 16, True)
+    assert (model["tile"], model["overlap"], model["batch"], model["border"], model["cache"]) == (448, 192, 1, 8, True)
     assert method_settings("median_temporal", {}) == {"kind": "median_temporal", "k": 3, "frames": 3}
 
 

@@ -200,10 +200,11 @@ def test_streaming_features_equal_window_by_window_and_are_computed_once(cues, b
         for idx, win in em.windows(iter(frames), 5, indices=True):
             x = torch.from_numpy(win).permute(0, 3, 1, 2).float() / 127.5 - 1.0
             got = stream(x, idx)
-            want = tiled_apply(model, x, 32, 8, 2, border=border)
+            want = tiled_apply(model, x, 32, 8, 2, border=border, multiple=model.config.multiple)
             assert got.shape == x.shape[1:] and (got - want).abs().max().item() < 1e-5
             assert set(stream.cache) == set(idx)  # frames that left the window are gone
-    batches = -(-len(tile_boxes(40 + 2 * border, 72 + 2 * border, 32, 8)[0]) // 2)
+    padded = reflect_border(torch.zeros(40, 72), border, model.config.multiple)[0].shape
+    batches = -(-len(tile_boxes(*padded, 32, 8)[0]) // 2)
     assert batches == (3 if border == 0 else 4)
     assert stream.computed == 6 * batches  # each frame's features once per tile batch
     # another video through the same stream: its frames are not mistaken for the cached ones
@@ -211,17 +212,29 @@ def test_streaming_features_equal_window_by_window_and_are_computed_once(cues, b
     with torch.inference_mode():
         for idx, win in em.windows(iter(other), 5, indices=True):
             x = torch.from_numpy(win).permute(0, 3, 1, 2).float() / 127.5 - 1.0
-            assert (stream(x, idx) - tiled_apply(model, x, 32, 8, 2, border=border)).abs().max().item() < 1e-5
+            want = tiled_apply(model, x, 32, 8, 2, border=border, multiple=model.config.multiple)
+            assert (stream(x, idx) - want).abs().max().item() < 1e-5
 
 
-@pytest.mark.parametrize("shape,border", [((2, 3, 9, 13), 4), ((3, 5, 6), 2), ((1, 3, 4, 30), 9), ((3, 8, 8), 0)])
-def test_reflect_border_is_numpys_reflect_and_crops_back(shape, border):
+@pytest.mark.parametrize("shape,border,multiple", [((2, 3, 9, 13), 4, 1), ((3, 5, 6), 2, 1), ((1, 3, 4, 30), 9, 1),
+                                                   ((3, 8, 8), 0, 8), ((2, 3, 37, 50), 3, 8), ((3, 40, 64), 8, 16)])
+def test_reflect_border_is_numpys_reflect_to_the_multiple_and_crops_back(shape, border, multiple):
     x = torch.rand(shape)
-    got, b = reflect_border(x, border)
-    assert b == min(border, shape[-2] - 1, shape[-1] - 1)  # a reflection reaches at most size - 1
-    pad = [(0, 0)] * (len(shape) - 2) + [(b, b), (b, b)]
+    got, (top, left, h, w) = reflect_border(x, border, multiple)
+    assert (h, w) == shape[-2:]
+    pads = []
+    for n, lo, size in ((h, top, got.shape[-2]), (w, left, got.shape[-1])):
+        hi = size - n - lo
+        if border == 0:
+            assert lo == hi == 0
+            continue
+        # at least the border, up to the multiple, split evenly; a reflection reaches size - 1
+        want = -(-(n + 2 * border) // multiple) * multiple - n
+        assert (lo, hi) == (min(want // 2, n - 1), min(want - want // 2, n - 1))
+        pads.append((lo, hi))
+    pad = [(0, 0)] * (len(shape) - 2) + (pads or [(0, 0), (0, 0)])
     assert np.array_equal(got.numpy(), np.pad(x.numpy(), pad, mode="reflect"))
-    assert torch.equal(crop_border(got, b), x)
+    assert torch.equal(crop_border(got, (top, left, h, w)), x)
 
 
 def test_a_mirrored_border_is_the_model_on_the_mirrored_frame_and_keeps_its_edge():

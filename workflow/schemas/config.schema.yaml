@@ -106,12 +106,14 @@ $defs:
         border:
           type: integer
           minimum: 0
-          default: 16
+          default: 8
           description: >
-            each frame is first mirrored this many pixels out on every side (cropped after), so
-            the model's zero padding is not at the scene's edge: the hard-negative candidate
-            changed snow-free frames 0.021 % as is, 0.003 % with 16 (0.004 % with 32). Tiles
-            cover the larger frame: a W x H frame is one tile if tile >= W + 2 border
+            each frame is first mirrored at least this many pixels out on every side, and on to
+            the model's multiple (which it would otherwise reach by replicating the edge), and
+            cropped after, so the model's padding is not at the scene's edge. The hard-negative
+            candidate changed up to 0.021 % of a snow-free frame with 0 (all of it at the frame's
+            edge), 0.0043 % with 8 or 16. A 640x360 frame becomes 672x384 (+5 % pixels over the
+            384 rows the model pads to anyway); a frame is one tile if tile >= that size
         cache: {type: boolean, default: true, description: "reuse each frame's features across the windows it is in"}
         device: {type: string, pattern: '^(cpu|cuda(:\d+)?)$', description: "cpu, cuda, cuda:1 ... (default: cuda if available)"}
     external:

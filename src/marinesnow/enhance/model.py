@@ -37,6 +37,7 @@ class StreamingTiledModel:
     """
 
     def __init__(self, model, tile: int, overlap: int, batch: int = 1, border: int = 0):
+        """``border``: each frame mirrored out first (:func:`~.tiling.reflect_border`, to the model's multiple)."""
         self.model, self.tile, self.overlap, self.batch, self.border = model, tile, overlap, batch, border
         self.cache: dict[int, dict[int, list[torch.Tensor]]] = {}  # frame index -> tile batch -> features
         self.fingerprints: dict[int, tuple] = {}
@@ -55,7 +56,7 @@ class StreamingTiledModel:
         for j in [j for j in self.fingerprints if j not in keep]:  # frames that left the window
             self.cache.pop(j, None)
             del self.fingerprints[j]
-        window, b = reflect_border(window, self.border)
+        window, box = reflect_border(window, self.border, self.model.config.multiple)
         _, _, h, w = window.shape
         th, tw = min(self.tile, h), min(self.tile, w)
         centre = len(indices) // 2
@@ -76,7 +77,7 @@ class StreamingTiledModel:
                 window_tiles = torch.stack([tiles(t, chunk) for t in range(len(indices))], dim=1)
             return self.model.forward_features(feats, tiles(centre, chunk), window_tiles)
 
-        return crop_border(blend(run_chunk, h, w, self.tile, self.overlap, self.batch, window.device), b)
+        return crop_border(blend(run_chunk, h, w, self.tile, self.overlap, self.batch, window.device), box)
 
 
 def model_method(name: str, spec: dict):
@@ -86,7 +87,8 @@ def model_method(name: str, spec: dict):
     (:func:`marinesnow.models.weights.shipped_weights`), so a user cleans a video with one command.
     ``cache`` (default true): reuse each frame's features across the windows it is part of
     (:class:`StreamingTiledModel`); false runs the whole model on every window. ``border``:
-    each frame is mirrored that many pixels out first (:func:`~.tiling.reflect_border`).
+    each frame is mirrored at least that many pixels out first, up to the model's multiple
+    (:func:`~.tiling.reflect_border`).
     """
     if not spec.get("checkpoint"):
         spec = {**spec, "checkpoint": str(shipped_weights())}
@@ -107,7 +109,7 @@ def model_method(name: str, spec: dict):
             if stream is not None and indices is not None:
                 y = stream(x, indices)
             else:
-                y = tiled_apply(model, x, tile, overlap, batch, border=border)
+                y = tiled_apply(model, x, tile, overlap, batch, border=border, multiple=model.config.multiple)
         img = ((y.clamp(-1, 1) + 1.0) * 127.5).round().to(torch.uint8)
         return img.permute(1, 2, 0).cpu().numpy()
 

@@ -18,27 +18,37 @@ import torch
 import torch.nn.functional as F
 
 
-def reflect_border(frames: torch.Tensor, border: int) -> tuple[torch.Tensor, int]:
-    """``frames`` ``(..., H, W)`` mirrored ``border`` pixels out on every side (the edge pixel not
-    repeated, NumPy's ``reflect``), and the border used: at most ``min(H, W) - 1``, which a
-    reflection allows. Crop the result with ``[..., b:-b, b:-b]`` (nothing when ``b`` is 0).
+def reflect_border(frames: torch.Tensor, border: int, multiple: int = 1) -> tuple[torch.Tensor, tuple]:
+    """``frames`` ``(..., H, W)`` mirrored at least ``border`` pixels out on every side (the edge
+    pixel not repeated, NumPy's ``reflect``), and further, split evenly, up to the next multiple
+    of ``multiple`` (the size a model pads its input to anyway); and the box ``(top, left, H, W)``
+    that :func:`crop_border` cuts back out. A side mirrors at most ``size - 1`` pixels, which a
+    reflection allows; ``border`` 0 leaves the frames as they are.
 
-    Why: a network zero-pads at its input's edge, so pixels within its receptive field of the
-    frame's border see an edge that is not in the scene. The hard-negative candidate changed
-    snow-free frames only there (0.021 % of pixels, a 32-px spot at the right edge and the
-    timestamp at the top); with a 16-px mirrored border it changed 0.003 %.
+    Why: a network zero-pads at its input's edge (and BVI-Mamba replicates the edge up to its
+    multiple), so pixels within its receptive field of the frame's border see an edge that is
+    not in the scene. The hard-negative candidate changed snow-free frames only there (0.021 %
+    of pixels, a 32-px spot at the right edge and the timestamp at the top); mirrored 8 or 16 px
+    out and on to its multiple (32) it changed 0.0043 %. Filling the multiple by mirroring, not
+    replication, makes the border nearly free where the frame is padded to the multiple anyway.
     """
-    b = max(0, min(int(border), frames.shape[-2] - 1, frames.shape[-1] - 1))
-    if b == 0:
-        return frames, 0
     h, w = frames.shape[-2:]
-    padded = F.pad(frames.reshape(-1, 1, h, w), (b, b, b, b), mode="reflect")
-    return padded.reshape((*frames.shape[:-2], h + 2 * b, w + 2 * b)), b
+    if int(border) <= 0:
+        return frames, (0, 0, h, w)
+
+    def sides(n: int) -> tuple[int, int]:
+        total = -(-(n + 2 * int(border)) // multiple) * multiple - n
+        return min(total // 2, n - 1), min(total - total // 2, n - 1)
+
+    (top, bottom), (left, right) = sides(h), sides(w)
+    padded = F.pad(frames.reshape(-1, 1, h, w), (left, right, top, bottom), mode="reflect")
+    return padded.reshape((*frames.shape[:-2], *padded.shape[-2:])), (top, left, h, w)
 
 
-def crop_border(x: torch.Tensor, b: int) -> torch.Tensor:
-    """``x`` ``(..., H + 2b, W + 2b)`` without its ``b``-pixel border."""
-    return x[..., b:x.shape[-2] - b, b:x.shape[-1] - b] if b else x
+def crop_border(x: torch.Tensor, box: tuple) -> torch.Tensor:
+    """``x`` ``(..., H', W')`` cut to ``box`` ``(top, left, H, W)`` (from :func:`reflect_border`)."""
+    top, left, h, w = box
+    return x[..., top:top + h, left:left + w]
 
 
 def tile_starts(size: int, tile: int, overlap: int) -> list[int]:
@@ -109,22 +119,23 @@ def blend(run_chunk: Callable[[int, list[tuple[int, int]]], torch.Tensor], h: in
 
 
 def tiled_apply(fn: Callable[[torch.Tensor], torch.Tensor], frames: torch.Tensor, tile: int,
-                overlap: int, batch: int = 4, feather: bool = True, border: int = 0) -> torch.Tensor:
+                overlap: int, batch: int = 4, feather: bool = True, border: int = 0,
+                multiple: int = 1) -> torch.Tensor:
     """Apply ``fn`` to ``frames`` ``(T, C, H, W)`` tile by tile; return ``(C_out, H, W)`` float32.
-    ``feather=False``: hard cuts between tiles (for comparison only). ``border``: the frames are
-    first mirrored that far out (:func:`reflect_border`), the tiles cover the larger frame, and
-    the output is cropped back.
+    ``feather=False``: hard cuts between tiles (for comparison only). ``border``, ``multiple``:
+    the frames are first mirrored out (:func:`reflect_border`), the tiles cover the larger
+    frame, and the output is cropped back.
 
     ``fn`` takes ``(B, T, C, h, w)`` and returns ``(B, C_out, h, w)``.
     """
-    frames, b = reflect_border(frames, border)
+    frames, box = reflect_border(frames, border, multiple)
     _, _, h, w = frames.shape
     th, tw = min(tile, h), min(tile, w)
 
     def run_chunk(_k, chunk):
         return fn(torch.stack([frames[:, :, y:y + th, x:x + tw] for y, x in chunk]))
 
-    return crop_border(blend(run_chunk, h, w, tile, overlap, batch, frames.device, feather), b)
+    return crop_border(blend(run_chunk, h, w, tile, overlap, batch, frames.device, feather), box)
 
 
 def seam_step(diff: torch.Tensor, reference: torch.Tensor, tile: int, overlap: int) -> float:

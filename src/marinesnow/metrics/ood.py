@@ -176,7 +176,7 @@ def oracle_gains(items: list[OodItem], thresholds=(10, 20, 30, 60)) -> list[dict
 
 def model_enhancer(model, device: str = "cpu", border: int | None = None):
     """``(T, h, w, 3)`` uint8 → ``(h, w, 3)`` uint8 with a BVI-Mamba (untiled; the items are small),
-    each frame mirrored ``border`` pixels out first as the ``model`` method does
+    each frame mirrored ``border`` pixels out first (up to the model's multiple) as the ``model`` method does
     (:func:`marinesnow.enhance.tiling.reflect_border`; default: the schema's)."""
     import torch  # noqa: PLC0415
 
@@ -189,8 +189,8 @@ def model_enhancer(model, device: str = "cpu", border: int | None = None):
     @torch.no_grad()
     def run(frames: np.ndarray) -> np.ndarray:
         x = torch.from_numpy(np.ascontiguousarray(frames)).permute(0, 3, 1, 2).float().div(127.5).sub(1)
-        x, b = reflect_border(x, border)
-        y = crop_border(model(x.unsqueeze(0).to(device))[0], b)
+        x, box = reflect_border(x, border, model.config.multiple)
+        y = crop_border(model(x.unsqueeze(0).to(device))[0], box)
         return ((y.clamp(-1, 1) + 1) * 127.5).round().byte().permute(1, 2, 0).cpu().numpy()
 
     return run
