@@ -13,7 +13,7 @@
 # - But on frames with NO snow it still darkens bright details: the recipe's snow-free windows
 #   0.066 % of a frame mean, 0.29 % worst (SUBVO: the pole's rim, the timestamp, grout; the
 #   renders 0-0.15 %), the test's SUBVO windows 0.128 % / 0.322 %, against the bar of 0.01 %
-#   (tests/metrics/test_ood.py::test_shipped_weights_leave_snow_free_frames_alone). Not shipped.
+#   (tests/metrics/test_ood.py::test_weights_leave_snow_free_frames_alone). Not shipped.
 #   A transience guard at inference (keep the change only where the centre is brighter than every
 #   flow-aligned neighbour by 8 levels) cuts that to 0.037 % / 0.099 % (the timestamp's changing
 #   digits remain) and the gain to +0.62 dB: real snow drifts slowly, so the guard vetoes it too.

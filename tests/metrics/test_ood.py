@@ -103,18 +103,33 @@ def test_the_oracle_restores_exactly_the_pixels_over_each_threshold():
 STRENGTHS = (1.0, 0.25)
 
 
-@pytest.fixture(scope="module")
-def ood_rows():
+#: the weights these bars hold for: the shipped ones, and the kept candidate (resources/candidates/,
+#: not shipped because on the demo it loses inliers), so that its standing is tested, not only told
+WEIGHTS = {"shipped": ("tiny", WEIGHTS_DIR), "candidate": ("tiny-hardneg", WEIGHTS_DIR.parent / "candidates")}
+
+
+def _held_out_sources():
+    from marinesnow.train.pretrain import load_image_folder
+
+    held_out = load_image_folder(SUBVO / "images", 180, 220, (640, 360))  # frames the recipe never trains on
+    return {"subvo": held_out, **{f"subvo_{k}": repalette(held_out, p) for k, p in PALETTES.items()}}
+
+
+@pytest.fixture(scope="module", params=list(WEIGHTS))
+def weights(request):
     if not SUBVO.is_dir():
         pytest.skip("SUBVO frames (../shared/data/subvo) are not here")
     from marinesnow.models.checkpoint import load_model
     from marinesnow.models.weights import shipped_weights
-    from marinesnow.train.pretrain import load_image_folder
 
-    held_out = load_image_folder(SUBVO / "images", 180, 220, (640, 360))  # frames the recipe never trains on
-    sources = {"subvo": held_out, **{f"subvo_{k}": repalette(held_out, p) for k, p in PALETTES.items()}}
+    return request.param, load_model(shipped_weights(*WEIGHTS[request.param])).eval()
+
+
+@pytest.fixture(scope="module")
+def ood_rows(weights):
+    _, model = weights
+    sources = _held_out_sources()
     masks = np.load(WEIGHTS_DIR / "ood_snow.npz")["masks"]
-    model = load_model(shipped_weights("tiny"))
     rows = []
     for strength in STRENGTHS:
         scaled = np.rint(masks * strength).astype(np.int16)
@@ -123,7 +138,7 @@ def ood_rows():
     return rows
 
 
-def test_shipped_weights_do_no_harm_out_of_domain(ood_rows):
+def test_weights_do_no_harm_out_of_domain(ood_rows):
     assert {r["strength"] for r in ood_rows} == set(STRENGTHS)
     s = summarize(ood_rows)
     worst = min(ood_rows, key=lambda r: r["output_psnr"] - r["input_psnr"])
@@ -131,26 +146,26 @@ def test_shipped_weights_do_no_harm_out_of_domain(ood_rows):
     assert s["mean_colour_shift"] <= 2.0, s
 
 
-def test_shipped_weights_leave_snow_free_frames_alone():
-    if not SUBVO.is_dir():
-        pytest.skip("SUBVO frames (../shared/data/subvo) are not here")
+def test_weights_leave_snow_free_frames_alone(weights):
     from marinesnow.metrics.ood import SNOW_FREE_CHANGED_MAX, score_change, snow_free_items, summarize_change
-    from marinesnow.models.checkpoint import load_model
-    from marinesnow.models.weights import shipped_weights
-    from marinesnow.train.pretrain import load_image_folder
 
-    held_out = load_image_folder(SUBVO / "images", 180, 220, (640, 360))
-    sources = {"subvo": held_out, **{f"subvo_{k}": repalette(held_out, p) for k, p in PALETTES.items()}}
-    model = load_model(shipped_weights("tiny"))
-    rows = score_change(model_enhancer(model), snow_free_items(sources, per_source=2, frames=model.num_frames, seed=5))
+    _, model = weights
+    items = snow_free_items(_held_out_sources(), per_source=2, frames=model.num_frames, seed=5)
+    rows = score_change(model_enhancer(model), items)
     worst = max(rows, key=lambda r: r["changed_off_snow"])
     assert worst["changed_off_snow"] <= SNOW_FREE_CHANGED_MAX, worst
     assert summarize_change(rows)["max_colour_shift"] <= 0.5
+    # the frame's edge mirrored out (the enhancer's default border) is what keeps the candidate
+    # within the bar: without it its changes at the frame's edge cross it (0.021 %, measured)
+    if weights[0] == "candidate":
+        bare = score_change(model_enhancer(model, border=0), items)
+        assert max(r["changed_off_snow"] for r in bare) > SNOW_FREE_CHANGED_MAX
 
 
-@pytest.mark.xfail(reason="the shipped tiny weights are the identity (their gate closed in 300 CPU steps); the "
-                          "best candidate (resources/candidates/tiny-hardneg.pt, config/pretrain-hardneg.yaml) gains "
-                          "+2.17 dB here, but changes up to 0.021 % of snow-free frames (the bar is 0.01 %), so it is "
-                          "not shipped", strict=False)
-def test_shipped_weights_gain_2db_out_of_domain(ood_rows):
+def test_weights_gain_2db_out_of_domain(weights, ood_rows, request):
+    if weights[0] == "shipped":
+        request.applymarker(pytest.mark.xfail(
+            reason="the shipped tiny weights are the identity (their gate closed in 300 CPU steps); the candidate "
+                   "(resources/candidates/tiny-hardneg.pt) passes every bar here, but loses 2.5 % of eval_heavy's "
+                   "inliers on the demo (tests/workflow/test_demo.py), so it is not shipped", strict=False))
     assert summarize([r for r in ood_rows if r["strength"] == 1.0])["mean_psnr_gain_db"] >= 2.0
