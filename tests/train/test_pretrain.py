@@ -104,6 +104,37 @@ def test_check_refuses_what_it_cannot_compare(trained, tmp_path):
         pretrain.check(tmp_path / "c", None, root=root, meta=tmp_path / "missing.json")
 
 
+def test_a_second_stage_keeps_its_init_and_check_rebuilds_the_chain(trained, tmp_path):
+    import shutil
+
+    root, info, _ = trained
+    stage1 = tmp_path / "stage1"
+    shutil.copytree(root / "out", stage1)  # model.pt and the pretrain.json beside it
+    doc = {**RECIPE, "train": {**RECIPE["train"], "init": str(stage1 / "model.pt"), "steps": 2, "lr": 0.0005}}
+    (tmp_path / "stage2.yaml").write_text(yaml.safe_dump(doc))
+    info2 = pretrain.run(tmp_path / "stage2.yaml", tmp_path / "out2", root=root)
+    parent = info2["init"]
+    assert parent["path"] == str(stage1 / "model.pt") and parent["recipe"] == info["recipe"]
+    assert parent["validation_log"] == info["validation_log"] and len(parent["sha256"]) == 64
+    meta = tmp_path / "stage2.json"
+    meta.write_text(json.dumps(info2))
+    # stage 1's weights here as they were: only stage 2 is rebuilt
+    res = pretrain.check(tmp_path / "re", None, root=root, meta=meta)
+    assert res["ok"] and res["difference_db"] == 0.0 and "init" not in res
+    # gone (a fresh clone): stage 1 is rebuilt from its recipe and checked, then stage 2 from it
+    (stage1 / "model.pt").unlink()
+    res = pretrain.check(tmp_path / "re2", None, root=root, meta=meta)
+    assert res["init"]["ok"] and res["init"]["steps"] == 4 and res["ok"] and res["difference_db"] == 0.0
+    assert yaml.safe_load((tmp_path / "re2" / "recipe.yaml").read_text())["train"]["init"] == \
+        str(tmp_path / "re2" / "init" / "model.pt")
+    # a stage 1 that differs from the recorded one, with no recipe to rebuild it: one line naming the JSON
+    (stage1 / "model.pt").write_bytes(b"other")
+    bare = {**info2, "init": {k: parent[k] for k in ("path", "sha256")}}
+    (tmp_path / "bare.json").write_text(json.dumps(bare))
+    with pytest.raises(UserError, match=r"bare\.json: starts from .*other than the file here"):
+        pretrain.check(tmp_path / "re3", None, root=root, meta=tmp_path / "bare.json")
+
+
 def test_average_from_makes_the_model_the_mean_of_the_runs_checkpoints(tmp_path):
     import copy
 

@@ -190,6 +190,8 @@ def run(config: str | Path, out: str | Path, ship: bool = False, root: str | Pat
             "out_of_domain_light_snow": {"strength": LIGHT_SNOW, **summarize(light_rows)},
             "out_of_domain_light_snow_items": light_rows,
             "snow_free": summarize_change(free_rows), "snow_free_items": free_rows, "command": command}
+    if (parent := init_provenance(doc)) is not None:
+        info["init"] = parent
     if averaged:
         info["averaged_steps"] = averaged
         info["validation"]["averaged_val_psnr"] = float(np.mean([r["output_psnr"] for r in rows]))
@@ -259,6 +261,54 @@ def _check_same_data(meta_path: Path, shipped: dict, data_hash: str, val: list, 
                                    f"{then:.2f} vs {now:.2f} dB): the sources have changed since it was trained")
 
 
+#: what a stage's JSON keeps of the run it started from (``train.init``): enough to rebuild and check it
+PARENT_KEYS = ("recipe", "manifest_sha256", "data_sha256", "validation_log", "steps", "command", "init")
+
+
+def init_provenance(doc: dict) -> dict | None:
+    """A recipe that starts from a model file (``train.init``: a path, e.g. stage 1's
+    ``model_last.pt``): that file's path and sha256 and, from the ``pretrain.json`` beside it,
+    the run that made it (:data:`PARENT_KEYS`, its own ``init`` included), so that ``check``
+    can rebuild the whole chain. None for no init or the shipped weights."""
+    init = (doc.get("train") or {}).get("init")
+    if not init or init == "shipped":
+        return None
+    path = Path(init)
+    parent = {"path": str(init), "sha256": sha256_of(path)}
+    beside = path.parent / "pretrain.json"
+    if beside.is_file():
+        made = json.loads(beside.read_text())
+        parent.update({k: made[k] for k in PARENT_KEYS if k in made})
+    return parent
+
+
+def _init_for_check(doc: dict, shipped: dict, meta_path: Path, out: Path, root: Path, tolerance_db: float):
+    """Point the rebuild's ``train.init`` at the model it started from: the file itself where it is
+    here with the sha256 the JSON recorded, else that run rebuilt (and checked) from its own recipe
+    into ``out/init``. Returns that check's result, or None when nothing was rebuilt."""
+    parent = shipped.get("init")
+    init = doc["train"].get("init")
+    if not parent or not init or init == "shipped":
+        return None
+    path = Path(init)
+    if path.is_file() and sha256_of(path) == parent["sha256"]:
+        return None
+    if "recipe" not in parent:
+        raise UserError(meta_path, f"starts from {init}, which is {'other than the file' if path.is_file() else 'not'} "
+                                   "here, and keeps no recipe to rebuild it from")
+    (out / "init").mkdir(parents=True, exist_ok=True)
+    parent_meta = out / "init" / "parent.json"
+    write_json(parent_meta, parent)
+    res = check(out / "init", None, root, parent_meta, tolerance_db)
+    # the rebuild's model.pt is its last step's weights (what a run's model_last.pt keeps); a
+    # run's averaged model.pt is made again from the rebuild's checkpoints
+    average = (parent["recipe"].get("pretrain") or {}).get("average_from") is not None
+    if average and path.name != "model_last.pt":
+        _average(parent["recipe"], out / "init", TrainConfig.from_config(parent["recipe"]), res["steps"])
+    doc["train"]["init"] = str(out / "init" / "model.pt")
+    return res
+
+
 def check(out: str | Path, steps: int | None = None, root: str | Path = ".", meta: str | Path | None = None,
           tolerance_db: float = 0.3) -> dict:
     """Rebuild the shipped weights from the recipe in their JSON (``meta``, default the tiny
@@ -281,6 +331,7 @@ def check(out: str | Path, steps: int | None = None, root: str | Path = ".", met
     doc["train"]["steps"] = steps
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    rebuilt_init = _init_for_check(doc, shipped, meta_path, out, Path(root), tolerance_db)
     recipe = out / "recipe.yaml"
     recipe.write_text(yaml.safe_dump(doc, sort_keys=False))
     cfg = TrainConfig.from_config(doc, where=str(recipe))
@@ -294,9 +345,13 @@ def check(out: str | Path, steps: int | None = None, root: str | Path = ".", met
         got = {r["step"]: r["val_psnr"] for r in validation_log(out / "log.csv")}[steps]
     else:
         got = float(np.mean([r["output_psnr"] for r in score_items(model_enhancer(load_model(out / "model.pt")), val)]))
-    return {"steps": steps, "shipped_val_psnr": logged[steps], "rebuilt_val_psnr": got,
-            "difference_db": got - logged[steps], "tolerance_db": tolerance_db,
-            "ok": abs(got - logged[steps]) <= tolerance_db}
+    res = {"steps": steps, "shipped_val_psnr": logged[steps], "rebuilt_val_psnr": got,
+           "difference_db": got - logged[steps], "tolerance_db": tolerance_db,
+           "ok": abs(got - logged[steps]) <= tolerance_db}
+    if rebuilt_init is not None:  # the stage it started from, rebuilt too: both must hold
+        res["init"] = rebuilt_init
+        res["ok"] = res["ok"] and rebuilt_init["ok"]
+    return res
 
 
 def main(argv=None) -> int:
@@ -308,10 +363,12 @@ def main(argv=None) -> int:
     ap.add_argument("--check", nargs="?", type=int, const=0, metavar="STEPS",
                     help="rebuild the shipped weights from their JSON's recipe (to STEPS, a validated step; "
                          "default all) into --out and compare the validation PSNR (within 0.3 dB)")
+    ap.add_argument("--meta", default=None, help="with --check: the weights' JSON (default resources/weights/tiny.json), "
+                                                 "e.g. resources/candidates/tiny-hardneg.json")
     args = ap.parse_args(argv)
     try:
         if args.check is not None:
-            res = check(args.out, args.check or None, args.root)
+            res = check(args.out, args.check or None, args.root, args.meta)
             print(json.dumps(res, indent=1))
             return 0 if res["ok"] else 1
         info = run(args.config, args.out, args.ship, args.root)
