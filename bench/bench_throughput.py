@@ -73,6 +73,11 @@ else:
         from marinesnow.enhance import windows
     spec = dict(job["spec"], checkpoint=job["checkpoint"], device="cpu")
     spec.setdefault("cache", True)
+    try:  # each side's own defaults for what the config leaves out (the frame border, ...)
+        from marinesnow.enhance.registry import method_settings
+        spec = method_settings("bvimamba", {"kind": "model", **spec})
+    except ImportError:
+        pass
     method = model_method("bvimamba", spec)
     h, w = job["h"], job["w"]
     rng = np.random.default_rng(0)
