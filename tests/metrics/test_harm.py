@@ -59,3 +59,30 @@ def test_report_flags_a_method_that_changes_the_scene():
                   "changed_off_snow": 4e-3})
     flags = harm_flags(method_table(json.loads(json.dumps(blobs))), ["good", "blobs"])
     assert [f[0].split()[0] for f in flags] == ["blobs"] and "0.400% of its pixels" in flags[0][0]
+
+
+def test_both_ceilings_give_shares_and_are_never_a_method(tmp_path):
+    """The clean twin as rendered and as delivered: each gives its own recovered share, both sort
+    last, and neither is a method the verdicts or the chart speak of."""
+    from marinesnow.metrics.summary import summary_table
+    from marinesnow.report.summary import verdicts
+
+    inliers = {"none": 100.0, "model": 104.0, "clean": 140.0, "clean_delivered": 110.0}
+    files = []
+    for method, v in inliers.items():
+        f = tmp_path / method / "s" / "metrics.json"
+        f.parent.mkdir(parents=True)
+        f.write_text(json.dumps({"sequence": "s", "method": method,
+                                 "metrics": {"matches_inlier_per_pair": v, "dense_points": 10 * v}}))
+        files.append(f)
+    df = summary_table(files).set_index("method")
+    assert list(df.index) == ["none", "model", "clean", "clean_delivered"]
+    assert df.loc["model", "matches_inlier_per_pair_recovered"] == 0.1
+    assert abs(df.loc["model", "matches_inlier_per_pair_recovered_delivered"] - 0.4) < 1e-12
+    assert df.loc["clean_delivered", "matches_inlier_per_pair_recovered_delivered"] == 1.0
+    rows = json.loads(df.reset_index().to_json(orient="records"))
+    said = " ".join(t for t, _ in verdicts(method_table(rows), {"model": "model"}))
+    assert "model (ours)" in said and "Best for tracking: model" in said and "clean" not in said
+    # without a delivered twin: no such column, the rendered one's always
+    df = summary_table([f for f in files if "clean_delivered" not in str(f)])
+    assert "matches_inlier_per_pair_recovered" in df and "matches_inlier_per_pair_recovered_delivered" not in df

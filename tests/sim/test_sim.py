@@ -74,8 +74,8 @@ def test_rerun_is_byte_identical(tiny_recording, tmp_path):
     again = tmp_path / "tiny"
     simulate_recording(TINY, again, "tiny")
     for name in sorted(p.name for p in out.iterdir()):
-        if name == "video.mp4":
-            continue  # lossy delivery: below
+        if name in ("video.mp4", "clean.mp4"):
+            continue  # lossy deliveries: below
         assert (out / name).read_bytes() == (again / name).read_bytes(), name
     # x264 through PyAV is not byte-reproducible between encodes, even on one thread (the
     # packets of two encodes of the same frames differ): the delivered H.264 copies must decode
@@ -111,6 +111,14 @@ def test_h264_delivery_decodes_frame_exact_through_the_clip_stage(tmp_path):
     # lossy (a real codec) but close: each decoded frame is nearest to its own lossless frame
     err = ((delivered.astype(float)[:, None] - lossless[None]) ** 2).mean(axis=(2, 3, 4))
     assert np.array_equal(err.argmin(1), np.arange(24)) and 0 < err.diagonal().max() < 30
+    # the clean twin delivered the same way: frame for frame its lossless twin through the codec,
+    # with no snow (nearer the lossless clean twin than the snowy delivery is)
+    clean = video.read_video(out / "clean.mkv").astype(float)
+    clean_delivered = video.read_video(out / "clean.mp4").astype(float)
+    assert clean_delivered.shape == clean.shape
+    err_c = ((clean_delivered[:, None] - clean[None]) ** 2).mean(axis=(2, 3, 4))
+    assert np.array_equal(err_c.argmin(1), np.arange(24)) and 0 < err_c.diagonal().max() < 30
+    assert err_c.diagonal().mean() < ((delivered.astype(float) - clean) ** 2).mean()
     # a clip that starts between keyframes (frames 7-18): the clip stage seeks to the keyframe
     # before, decodes forward and keeps exactly those frames, bit for bit as decoded
     clip = tmp_path / "clip.mkv"

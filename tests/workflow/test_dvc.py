@@ -129,16 +129,17 @@ def test_repro_runs_every_phase_then_nothing(project):
 def test_metrics_and_plots_are_declared(project):
     metrics = json.loads(dvc(project, "metrics", "show", "--json"))[""]["data"]
     figures = metrics["results/dvc/metrics.json"]["data"]
-    # every method, and the clean twin measured like one (the ceiling)
-    assert set(figures) == {"ev/none", "ev/median_spatial", "ev/bvimamba", "ev/clean"}
+    # every method, and the clean twin (as rendered and as delivered) measured like one (the ceilings)
+    assert set(figures) == {"ev/none", "ev/median_spatial", "ev/bvimamba", "ev/clean", "ev/clean_delivered"}
     assert figures["ev/none"]["keypoints_per_frame"] > 0 and 15 < figures["ev/none"]["psnr"] < 60  # vs the clean twin
     assert metrics["results/train/summary.json"]["data"]["steps"] == 2
     plots = json.loads(dvc(project, "plots", "show", "--json"))["data"]
     assert {"results/train/log.csv", "results/dvc/plots/keypoints/ev.csv",
             "results/dvc/plots/matches/ev.csv"} <= set(plots)
     keypoints = plots["results/dvc/plots/keypoints/ev.csv"][0]["content"]
-    assert {row["method"] for row in keypoints["data"]["values"]} == {"none", "median_spatial", "bvimamba", "clean"}
-    assert len(keypoints["data"]["values"]) == 4 * 16  # 16 frames per method
+    assert {row["method"] for row in keypoints["data"]["values"]} == {"none", "median_spatial", "bvimamba", "clean",
+                                                                      "clean_delivered"}
+    assert len(keypoints["data"]["values"]) == 5 * 16  # 16 frames per method
     assert len(plots["results/train/log.csv"][0]["content"]["data"]["values"]) == 2  # two steps
 
 

@@ -18,8 +18,9 @@ def expected_demo_jobs(cfg: dict) -> dict[str, int]:
     runs = len(cfg["enhance"]["methods"]) * len(cfg["eval_sequences"])
     return {"simulate": len(sims), "clips": clips, "masks": len(cfg["snow_clips"]),
             "frame_store": len(cfg["clean_clips"]), "manifest": 1, "train": 1,
-            # every rendered evaluation sequence has a clean twin, measured like a method (the ceiling)
-            "enhance": runs, "metrics": runs + len(cfg["eval_sequences"]), "metrics_summary": 1, "report": 1}
+            # every rendered evaluation sequence has a clean twin, measured like a method, as rendered
+            # and as delivered (the two ceilings)
+            "enhance": runs, "metrics": runs + 2 * len(cfg["eval_sequences"]), "metrics_summary": 1, "report": 1}
 
 
 def job_blocks(out: str) -> dict[str, list[str]]:

@@ -172,11 +172,12 @@ def _enhance_outputs():
 
 
 def metrics_video(method, sequence):
-    """Method 'none' is the evaluation clip itself, 'clean' its clean twin; any other its enhanced video."""
+    """Method 'none' is the evaluation clip itself, a ceiling ('clean', 'clean_delivered') its clean
+    twin; any other its enhanced video."""
     if method == "none":
         return f"results/clips/eval/{sequence}.mkv"
-    if method == "clean":
-        return _ground_truth_files(sequence)["clean"]
+    if method in CEILINGS:
+        return _ground_truth_files(sequence)[method]
     return f"results/enhanced/{method}/{sequence}.mkv"
 
 
@@ -212,12 +213,12 @@ def metrics_inputs(wildcards):
 
 
 def metrics_outputs(name="metrics.json"):
-    """One file of every method x sequence measured ('clean' only where the sequence has a clean twin)."""
+    """One file of every method x sequence measured (a ceiling only where the sequence has that twin)."""
     return [
         f"results/metrics/{m}/{s}/{name}"
         for m in METRICS_METHODS
         for s in METRICS_SEQUENCES
-        if m != "clean" or "clean" in _ground_truth_files(s)
+        if m not in CEILINGS or m in _ground_truth_files(s)
     ]
 
 

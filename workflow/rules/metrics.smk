@@ -10,13 +10,17 @@ METRICS_SEQUENCES = list(config["eval_sequences"])
 # Ground-truth files a recording folder may hold beside its video (the simulator writes them all).
 GT_FILES = {
     "clean": "clean.mkv",
+    "clean_delivered": "clean.mp4",
     "poses": "poses.txt",
     "intrinsics": "intrinsics.json",
     "depth": "depth.npz",
     "snow": "snow.npz",
 }
-# 'clean': the clean twin measured like a method (the ceiling), on the sequences that have one.
-METRICS_METHODS = METRICS_METHODS + ["clean"]
+# The clean twin measured like a method, on the sequences that have one: 'clean' as rendered
+# (lossless: no snow and no codec) and 'clean_delivered' through the input's own delivery codec
+# (the ceiling a snow remover can reach: it cannot undo the codec).
+CEILINGS = ["clean", "clean_delivered"]
+METRICS_METHODS = METRICS_METHODS + CEILINGS
 
 
 rule metrics:

@@ -1,5 +1,5 @@
 # Stage 0: render the synthetic recordings (the embedded demo) with their ground truth.
-#   {simulate.out_dir}/{name}/{video.mkv, video.mp4, clean.mkv, poses.txt, intrinsics.json, depth.npz,
+#   {simulate.out_dir}/{name}/{video.mkv, video.mp4, clean.mkv, clean.mp4, poses.txt, intrinsics.json, depth.npz,
 #   snow.npz, meta.json}; one job per recording, run when a later rule asks for its files.
 
 import re
@@ -11,6 +11,7 @@ SIM_FILES = [
     "video.mkv",
     "video.mp4",
     "clean.mkv",
+    "clean.mp4",
     "poses.txt",
     "intrinsics.json",
     "depth.npz",
@@ -18,10 +19,13 @@ SIM_FILES = [
     "meta.json",
 ]
 
+# the H.264 deliveries beside their lossless masters
+SIM_OUTPUT_NAMES = {"video.mp4": "delivered", "clean.mp4": "clean_delivered"}
+
 
 rule simulate:
     output:
-        **{("delivered" if f == "video.mp4" else f.split(".")[0]): f"{SIM_DIR}/{{sim}}/{f}" for f in SIM_FILES},
+        **{SIM_OUTPUT_NAMES.get(f, f.split(".")[0]): f"{SIM_DIR}/{{sim}}/{f}" for f in SIM_FILES},
     log:
         "results/logs/simulate/{sim}.log",
     benchmark:

@@ -6,6 +6,9 @@ paper's way of reading its Table I (dense points: none 893,076 → ours 1,142,52
 Where the sequence has a clean twin (method ``clean``, the ceiling), ``*_recovered`` columns
 give each method's share of the snow's damage recovered, ``(method − none) / (clean − none)``
 (1: as good as no snow at all; 0: no better than the input; negative: worse than the input).
+Where it also has the clean twin as the input was delivered (method ``clean_delivered``: through
+the same codec, the ceiling a snow remover can reach), ``*_recovered_delivered`` columns give the
+same share against that ceiling.
 """
 
 from __future__ import annotations
@@ -26,6 +29,8 @@ RATIO_KEYS = ["dense_points", "keypoints_per_frame", "matches_inlier_per_pair", 
 #: Columns whose share of the snow's damage recovered is given (against ``none`` and ``clean``).
 RECOVERED_KEYS = ["dense_points", "matches_inlier_per_pair", "matches_inlier_scene_per_pair",
                   "keypoints_scene_per_frame", "psnr", "ssim"]
+#: The ceilings, measured like methods: the clean twin as rendered, and as the input was delivered.
+CEILINGS = {"clean": "recovered", "clean_delivered": "recovered_delivered"}
 
 
 def load_rows(files: list[str | os.PathLike]) -> list[dict]:
@@ -62,10 +67,13 @@ def summary_table(files: list[str | os.PathLike]) -> pd.DataFrame:
         if key not in df:
             continue
         base = df[df["method"] == "none"].set_index("sequence")[key].astype(float)
-        top = df[df["method"] == "clean"].set_index("sequence")[key].astype(float)
-        df[f"{key}_recovered"] = [_share(v, base.get(s), top.get(s)) for s, v in zip(df["sequence"], df[key])]
-    # none first, the ceiling (clean) last
-    order = df["method"].map(lambda m: (m != "none", m == "clean", m))
+        for ceiling, suffix in CEILINGS.items():
+            if ceiling != "clean" and ceiling not in set(df["method"]):
+                continue  # (the 'clean' columns always: empty without a clean twin)
+            top = df[df["method"] == ceiling].set_index("sequence")[key].astype(float)
+            df[f"{key}_{suffix}"] = [_share(v, base.get(s), top.get(s)) for s, v in zip(df["sequence"], df[key])]
+    # none first, the ceilings (clean, clean_delivered) last
+    order = df["method"].map(lambda m: (m != "none", m in CEILINGS, m))
     df = df.assign(_o=order).sort_values(["sequence", "_o"]).drop(columns="_o").reset_index(drop=True)
     return df
 

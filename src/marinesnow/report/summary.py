@@ -3,8 +3,11 @@
 The analogue of the paper's Table I (average dense-map points per method) beside the other
 SLAM-relevance figures, averaged over the evaluation sequences, one line per method saying
 what it does to mapping and tracking compared with no enhancement, and a chart of the same
-ratios. The clean twin (method ``clean``) is the ceiling; ``recovered`` is each method's share
-of the snow's damage recovered, ``(method − none) / (clean − none)``. A method that changes the
+ratios. The clean twin is the ceiling, twice: as rendered (method ``clean``: no snow, no codec)
+and as the input was delivered (``clean_delivered``: through the same H.264, what a snow remover
+can reach, since it cannot undo the codec); ``recovered`` is each method's share of the snow's
+damage recovered, ``(method − none) / (clean − none)``, ``recovered (delivered)`` the same against
+``clean_delivered``. A method that changes the
 scene off the snow (:data:`HARM_PSNR_DB`, :data:`HARM_COLOUR_LEVELS`) is flagged. Built from
 ``results/metrics/summary.json`` only.
 """
@@ -29,6 +32,7 @@ COLUMNS = [
     ("ate_rmse", "ATE RMSE", "{:.3g}", -1),
     ("dense_points_recovered", "dense recovered", "{:.0%}", +1),
     ("matches_inlier_per_pair_recovered", "inliers recovered", "{:.0%}", +1),
+    ("matches_inlier_per_pair_recovered_delivered", "inliers recovered (delivered)", "{:.0%}", +1),
     ("matches_inlier_scene_per_pair", "scene inliers / pair", "{:.0f}", +1),
     ("keypoints_scene_per_frame", "scene keypoints / frame", "{:.0f}", 0),
     ("keypoints_snow_per_frame", "snow keypoints / frame", "{:.0f}", -1),
@@ -50,6 +54,8 @@ HARM_CHANGED_SHARE = 1e-3
 #: (:mod:`marinesnow.metrics.stability`) exceeds no enhancement's by more than this factor.
 STABILITY_TOLERANCE = 1.02
 CEILING = "clean"
+#: The rows that are not methods: the clean twin as rendered and as delivered.
+CEILINGS = (CEILING, "clean_delivered")
 #: The ratios to no enhancement that the verdict and the chart use.
 RATIOS = [("dense_points", "dense points", "mapping"),
           ("matches_inlier_per_pair", "inlier matches", "tracking"),
@@ -85,7 +91,7 @@ def _pct(r: float | None) -> str:
 
 def verdicts(table_: dict[str, dict], kinds: dict[str, str]) -> list[tuple[str, bool]]:
     """Sentences (text, good) saying what each method does to SLAM, learned models first."""
-    others = [m for m in table_ if m not in ("none", CEILING)]
+    others = [m for m in table_ if m not in ("none", *CEILINGS)]
     if "none" not in table_ or not others:
         return []
     out = harm_flags(table_, others)
@@ -131,7 +137,7 @@ def harm_flags(table_: dict[str, dict], methods: list[str]) -> list[tuple[str, b
 
 def _chart(table_: dict[str, dict]) -> str:
     plt = pyplot()
-    methods = [m for m in table_ if m not in ("none", CEILING)]
+    methods = [m for m in table_ if m not in ("none", *CEILINGS)]
     fig, ax = plt.subplots(figsize=(max(5.0, 1.6 * len(methods) + 2), 3.0), dpi=100)
     width = 0.8 / len(RATIOS)
     for j, (key, label, role) in enumerate(RATIOS):
@@ -162,6 +168,11 @@ def render(files: list[str], ctx) -> str:
             "more frame-to-frame inlier matches (tracking); fewer keypoints means fewer detections on "
             "snow, but only together with more inliers. PSNR, SSIM and ATE need ground truth (rendered "
             "footage has it). Details per sequence below.</p>"]
+    if "clean_delivered" in tab:
+        body.append('<p class="note">Two ceilings: the clean twin as rendered (lossless), and as the input '
+                    "was delivered (the same H.264). The gap between them is the codec's, not the snow's: a "
+                    "snow remover works on the delivered input and cannot win it back, so "
+                    "<em>inliers recovered (delivered)</em> is its share of what it could recover.</p>")
     said = verdicts(tab, kinds)
     headline = [(t, g) for t, g in said if t.startswith(("Best for", "For ")) or " changes the scene " in t]
     body += [f'<p class="verdict{"" if good else " bad"}">{esc(text)}</p>' for text, good in headline]
@@ -171,7 +182,8 @@ def render(files: list[str], ctx) -> str:
     names = list(tab)
     best = set()
     for c, (key, _, f, way) in enumerate(COLUMNS, start=1):
-        shown = {i: fmt(tab[m][key], f) for i, m in enumerate(names) if tab[m][key] is not None}
+        shown = {i: fmt(tab[m][key], f) for i, m in enumerate(names)
+                 if tab[m][key] is not None and m not in CEILINGS}  # the best method, not a ceiling
         if not way or len(set(shown.values())) < 2:
             continue  # nothing to choose between
         pick = (max if way > 0 else min)(shown, key=lambda i: tab[names[i]][key])
@@ -179,7 +191,7 @@ def render(files: list[str], ctx) -> str:
     units = {r.get("ate_unit") for r in rows if r.get("ate_rmse") is not None}
     ate = f"ATE RMSE ({units.pop()})" if len(units) == 1 and None not in units else "ATE RMSE"
     header = ["method"] + [ate if k == "ate_rmse" else h for k, h, _, _ in COLUMNS] + ["dense vs none"]
-    label = {CEILING: "clean twin (ceiling)"}
+    label = {CEILING: "clean twin (ceiling)", "clean_delivered": "clean twin as delivered (H.264 ceiling)"}
     body.append(table(header, [[f"{m} (ours)" if kinds.get(m) == "model" else label.get(m, m)]
                                + [fmt(tab[m][k], f) for k, _, f, _ in COLUMNS]
                                + [fmt(tab[m]["ratio_dense_points"], "{:.3f}×")] for m in names],

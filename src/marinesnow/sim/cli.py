@@ -15,7 +15,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
         "simulate", help="render the synthetic demo recordings (simulate.recordings of the config)",
         description="Render the recordings of the config's simulate section into {out_dir}/{name}/ "
-                    "(video.mkv, clean.mkv, poses.txt, intrinsics.json, depth.npz, snow.npz, meta.json), "
+                    "(video.mkv, video.mp4, clean.mkv, clean.mp4, poses.txt, intrinsics.json, depth.npz, snow.npz, meta.json), "
                     "or, with --preview, a contact sheet of one clean and one snowy frame of each.")
     p.add_argument("--config", default="config/config.yaml", help="config file (default: %(default)s)")
     p.add_argument("--only", action="append", metavar="NAME",

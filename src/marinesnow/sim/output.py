@@ -8,6 +8,8 @@ into place at the end, so a failed run leaves nothing half-written):
                      a keyframe every ``delivery.gop`` frames) in MP4, so the clip stage meets a
                      real codec; the clean twin and the ground truth stay lossless
 ``clean.mkv``        its clean twin (same camera, scene, light and sensor noise; no particles)
+``clean.mp4``        the clean twin delivered as ``video.mp4`` is (same codec and settings): the fair
+                     ceiling of a snow remover, which cannot undo what the codec did to the input
 ``poses.txt``        camera-to-world poses, TUM format ``t tx ty tz qx qy qz qw`` (world z up, m)
 ``intrinsics.json``  pinhole ``fx fy cx cy width height`` (OpenCV convention, no distortion)
 ``depth.npz``        ``frames`` (n,) int32 and ``depth`` (n, H, W) float32 z-depth in metres
@@ -44,7 +46,7 @@ from .render import Recording
 
 log = logging.getLogger("marinesnow.sim")
 
-FILES = ("video.mkv", "video.mp4", "clean.mkv", "poses.txt", "intrinsics.json", "depth.npz", "snow.npz", "meta.json")
+FILES = ("video.mkv", "video.mp4", "clean.mkv", "clean.mp4", "poses.txt", "intrinsics.json", "depth.npz", "snow.npz", "meta.json")
 
 
 class NpzStream:
@@ -125,8 +127,9 @@ def simulate_recording(spec: dict, out_dir: str | os.PathLike, name: str | None 
         snowy_w = VideoWriter(tmp / "video.mkv", rec.fps)
         clean_w = VideoWriter(tmp / "clean.mkv", rec.fps)
         dl = full["delivery"]
-        mp4_w = VideoWriter(tmp / "video.mp4", rec.fps, codec="h264", crf=int(dl["crf"]), gop=int(dl["gop"]),
-                            threads=1)  # x264 with threads chose differently between runs: one thread, same bytes
+        # x264 with threads chose differently between runs: one thread, same bytes
+        mp4_w, clean_mp4_w = (VideoWriter(tmp / f, rec.fps, codec="h264", crf=int(dl["crf"]), gop=int(dl["gop"]),
+                                          threads=1) for f in ("video.mp4", "clean.mp4"))
         depth_z = NpzStream(tmp / "depth.npz")
         snow_z = NpzStream(tmp / "snow.npz")
         visible = np.zeros(N, np.int32)
@@ -137,13 +140,14 @@ def simulate_recording(spec: dict, out_dir: str | os.PathLike, name: str | None 
             from tqdm import tqdm
             bar = tqdm(total=N, unit="frame", desc=name, mininterval=1.0)
         t0 = time.perf_counter()
-        with snowy_w, clean_w, mp4_w, \
+        with snowy_w, clean_w, mp4_w, clean_mp4_w, \
                 depth_z.stream("depth", (len(depth_frames), H, W), np.float32) as put_depth, \
                 snow_z.stream("alpha", (N, H, W), np.uint8) as put_alpha:
             for fr in rec.frames():
                 snowy_w.write(fr.snowy)
                 mp4_w.write(fr.snowy)
                 clean_w.write(fr.clean)
+                clean_mp4_w.write(fr.clean)
                 if fr.index in depth_frames:
                     put_depth(fr.depth)
                 put_alpha(np.clip(fr.alpha * 255 + 0.5, 0, 255).astype(np.uint8))
