@@ -5,7 +5,7 @@ import json
 import numpy as np
 
 from marinesnow.metrics.features import FeatureOptions, keypoints_per_frame
-from marinesnow.metrics.harm import change_metrics, detect_snow, on_region, split_summary
+from marinesnow.metrics.harm import GROW_PX, change_metrics, detect_snow, grow, harm_inputs, on_region, split_summary
 from marinesnow.metrics.summary import _share
 from marinesnow.report.summary import harm_flags, method_table
 
@@ -18,6 +18,38 @@ def test_on_region_and_detect_snow():
     img[20:22, 10:12] = 200  # a flake
     snow = detect_snow(img)
     assert snow[20, 10] and snow[18, 10] and not snow[5, 30]
+
+
+def test_grow_is_a_chebyshev_dilation():
+    rng = np.random.default_rng(3)
+    region = rng.random((30, 40)) > 0.97
+    ys, xs = np.nonzero(region)
+    yy, xx = np.mgrid[:30, :40]
+    slow = np.zeros_like(region)
+    for y, x in zip(ys, xs):
+        slow |= (np.abs(yy - y) <= 2) & (np.abs(xx - x) <= 2)
+    assert np.array_equal(grow(region, 2), slow)
+
+
+def test_rendered_snow_splits_on_alpha_and_measures_change_off_the_grown_region(tmp_path):
+    """The codec's fringe around a flake (a pixel or two past alpha > 0.02) is the flake's: a
+    remover that takes it away changes nothing off the snow; a change farther out still counts."""
+    alpha = np.zeros((3, 40, 40), np.uint8)
+    alpha[:, 20:22, 10:12] = 255  # one flake, 2x2 px
+    np.savez(tmp_path / "snow.npz", alpha=alpha)
+    inp = np.full((40, 40, 3), 60, np.uint8)
+    inp[19:23, 9:13] = 120  # flake plus a 1-px fringe (as H.264 smears it)
+    out = np.full_like(inp, 60)  # the remover took flake and fringe away
+    regions, inputs, change = harm_inputs([out], [1], 25, snow=tmp_path / "snow.npz")
+    assert inputs is None and regions[0].sum() == 4 and np.array_equal(change[0], grow(regions[0]))
+    assert change_metrics([out], [inp], change)["changed_off_snow"] == 0.0
+    assert change_metrics([out], [inp], regions)["changed_off_snow"] == 12 / (1600 - 4)  # the fringe, ungrown
+    far = out.copy()
+    far[20, 10 + 2 + GROW_PX] = 0  # just past the grown region
+    assert change_metrics([far], [inp], change)["changed_off_snow"] > 0
+    # detected regions (no renderer layer) are grown once, by the detection itself
+    det, _, det_change = harm_inputs([inp], [1], 25)
+    assert det[0] is det_change[0] and det[0][20, 10]
 
 
 def test_keypoints_split_adds_up():

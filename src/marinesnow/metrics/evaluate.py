@@ -180,13 +180,13 @@ def evaluate(video: str | os.PathLike, out_dir: str | os.PathLike, opts: Metrics
     h, w = images[0].shape[:2]
     frames = [first_frame + i for i in range(n)]
     gt = load_ground_truth(n, first_frame, fps, w, h, **gt_files)
-    regions, inputs = harm_mod.harm_inputs(images, frames, fps, snow, input_video)
+    regions, inputs, change_regions = harm_mod.harm_inputs(images, frames, fps, snow, input_video)
     timings["decode"] = time.perf_counter() - t0
     log.info("%s: %d frames %dx%d at %s fps (%.1f s to decode)", video, n, w, h, fps, timings["decode"])
 
     # 1. keypoints and frame-to-frame matches
     t0 = time.perf_counter()
-    fidx, rows, feats = _features(images, regions, inputs, gt.K, opts)
+    fidx, rows, feats = _features(images, regions, inputs, change_regions, gt.K, opts)
     timings["features"] = time.perf_counter() - t0
     log.info("features: %.0f keypoints/frame, %.0f raw / %.0f inlier matches per pair (%.1f s)",
              feats["keypoints_per_frame"], feats["matches_raw_per_pair"], feats["matches_inlier_per_pair"],
@@ -234,13 +234,15 @@ def evaluate(video: str | os.PathLike, out_dir: str | os.PathLike, opts: Metrics
     return result
 
 
-def _features(images, regions, inputs, K, opts: MetricsOptions):
+def _features(images, regions, inputs, change_regions, K, opts: MetricsOptions):
     """Step 1: the frames measured (every ``features_stride``-th), their keypoint/match rows, and
-    the summary with the snow/scene split and the change outside snow."""
+    the summary with the snow/scene split (``regions``) and the change outside snow (outside
+    ``change_regions``)."""
     fidx = list(range(0, len(images), max(1, opts.features_stride)))
     rows = feat_mod.keypoints_per_frame((images[i] for i in fidx), opts.features, K, [regions[i] for i in fidx],
                                         threads=opts.threads)
-    feats = {**feat_mod.summarize(rows), **harm_mod.harm_metrics(images, inputs, regions, rows, threads=opts.threads)}
+    feats = {**feat_mod.summarize(rows), **harm_mod.harm_metrics(images, inputs, change_regions, rows,
+                                                                      threads=opts.threads)}
     return fidx, rows, feats
 
 

@@ -4,7 +4,10 @@ keypoints and inliers sit on snow rather than on the scene.
 The snow region of a frame is the renderer's snow layer where there is one (``snow.npz``
 ``alpha`` > ``ALPHA_SNOW``), else a detection on the snowy input: pixels more than
 ``DETECT_LEVELS`` grey levels brighter than their 7×7 median (marine snow is small bright
-blobs), grown by ``GROW_PX``.
+blobs), grown by ``GROW_PX``. The keypoints and inliers are split on the renderer's region as
+it is; the change outside snow is measured outside that region grown by ``GROW_PX`` too, as
+the detection is: the delivery codec (H.264) smears each flake a pixel or two beyond its
+alpha, and that fringe is the snow's, for a remover to take away.
 
 Off the snow a method should change nothing. The PSNR and the mean colour there see a change
 spread over the frame; a few confident blobs on the scene (a highlight on a pole, a burnt-in
@@ -32,14 +35,20 @@ def read_snow_alpha(path, frames: list[int]) -> dict[int, np.ndarray]:
     return {f: alpha[f] > thr for f in frames if 0 <= f < len(alpha)}
 
 
+def grow(region: np.ndarray, px: int = GROW_PX) -> np.ndarray:
+    """``(H, W)`` bool grown by ``px`` pixels (a square neighbourhood: Chebyshev distance ≤ ``px``)."""
+    import cv2  # noqa: PLC0415
+
+    k = np.ones((2 * px + 1, 2 * px + 1), np.uint8)
+    return cv2.dilate(region.astype(np.uint8), k) > 0
+
+
 def detect_snow(img: np.ndarray) -> np.ndarray:
     """``(H, W, 3)`` uint8 → ``(H, W)`` bool: bright blobs against their 7×7 median, grown."""
     import cv2  # noqa: PLC0415
 
     grey = cv2.cvtColor(img, cv2.COLOR_RGB2GRAY)
-    bright = grey.astype(np.int16) - cv2.medianBlur(grey, 7) > DETECT_LEVELS
-    k = np.ones((2 * GROW_PX + 1, 2 * GROW_PX + 1), np.uint8)
-    return cv2.dilate(bright.astype(np.uint8), k) > 0
+    return grow(grey.astype(np.int16) - cv2.medianBlur(grey, 7) > DETECT_LEVELS)
 
 
 def on_region(points: np.ndarray, region: np.ndarray) -> np.ndarray:
@@ -95,10 +104,11 @@ def split_summary(rows: list[dict]) -> dict:
 
 
 def harm_inputs(images: list[np.ndarray], frames: list[int], fps, snow=None, input_video=None):
-    """The snow region of each frame and the snowy frames the method was given (None if unknown).
+    """The snow region of each frame for the keypoint/inlier split, the snowy frames the method
+    was given (None if unknown) and the region the change outside snow is measured off.
 
-    ``snow``: the renderer's ``snow.npz`` (its alpha is the region); else the region is detected
-    on the input frames (``input_video``, else ``images`` themselves).
+    ``snow``: the renderer's ``snow.npz`` (its alpha is the split's region, grown by ``GROW_PX``
+    the change's); else both are detected on the input frames (``input_video``, else ``images``).
     """
     inputs = None
     if input_video is not None:
@@ -111,14 +121,16 @@ def harm_inputs(images: list[np.ndarray], frames: list[int], fps, snow=None, inp
         alpha = read_snow_alpha(snow, frames)
         regions = [alpha.get(f) for f in frames]
         if all(r is not None and r.shape == images[0].shape[:2] for r in regions):
-            return regions, inputs
-    return [detect_snow(im) for im in (inputs or images)], inputs
+            return regions, inputs, [grow(r) for r in regions]
+    detected = [detect_snow(im) for im in (inputs or images)]
+    return detected, inputs, detected
 
 
-def harm_metrics(images, inputs, regions, rows, threads: int = 1) -> dict:
+def harm_metrics(images, inputs, change_regions, rows, threads: int = 1) -> dict:
     """The split of keypoints/inliers (``rows`` from ``keypoints_per_frame`` with regions) and
-    the change outside snow against the inputs (when known)."""
+    the change outside snow (``change_regions``, from :func:`harm_inputs`) against the inputs
+    (when known)."""
     out = split_summary(rows)
     if inputs is not None:
-        out.update(change_metrics(images, inputs, regions, threads))
+        out.update(change_metrics(images, inputs, change_regions, threads))
     return out
