@@ -7,7 +7,8 @@ seed: 0
 
 # ---------------------------------------------------------------- synthetic demo footage
 # Rendered by the `simulate` rule (marinesnow.sim) into {out_dir}/{name}/: video.mkv (snowy),
-# clean.mkv (its clean twin), poses.txt (TUM), intrinsics.json, depth.npz, snow.npz, meta.json.
+# clean.mkv (its clean twin), video.mp4 / clean.mp4 (both as an ROV delivers them: H.264),
+# poses.txt (TUM), intrinsics.json, depth.npz, snow.npz, meta.json.
 # Every key of a recording is optional (defaults: marinesnow.sim.presets.DEFAULTS; all keys in
 # workflow/schemas/config.schema.yaml). One scene (scene.seed) is shared by all of them; start_x_m
 # picks the stretch of pipeline a recording sees.
