@@ -6,8 +6,10 @@ and those on the scene, split by the renderer's snow layer as the metrics stage 
 * the input (``none``);
 * oracles that paste the clean twin into the snow region: the renderer's ``alpha > 0.02``, and
   that region grown by ``harm.GROW_PX`` (the fringe the delivery codec smears around a flake);
-* the clean twin as the snowy recording was delivered (H.264 at the recording's ``crf`` and
-  ``gop``, as ``video.mp4``), the fair ceiling for a snow remover, which cannot undo the codec;
+* the clean twin as the snowy recording was delivered (the simulator's ``clean.mp4``: H.264 at the
+  recording's ``crf`` and ``gop``, as ``video.mp4``; encoded here for a render from before it),
+  the fair ceiling for a snow remover, which cannot undo the codec (the metrics stage's
+  ``clean_delivered`` row);
 * the clean twin as rendered (lossless: the metrics stage's ``clean`` row);
 * each ``--model`` (through the enhancer's frame border, :func:`marinesnow.metrics.ood.model_enhancer`).
 
@@ -25,12 +27,11 @@ import json
 import tempfile
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from marinesnow.clips import video
 from marinesnow.metrics.features import FeatureOptions, keypoints_per_frame
-from marinesnow.metrics.harm import GROW_PX, read_snow_alpha
+from marinesnow.metrics.harm import GROW_PX, grow, read_snow_alpha
 
 
 def _intrinsics(path: Path) -> np.ndarray:
@@ -65,8 +66,7 @@ def main(argv=None) -> int:
     clean = video.read_video(rec / "clean.mkv")[first:first + len(snowy)]
     alpha = read_snow_alpha(rec / "snow.npz", list(range(first, first + len(snowy))))
     regions = [alpha[first + i] for i in range(len(snowy))]
-    grow = np.ones((2 * GROW_PX + 1, 2 * GROW_PX + 1), np.uint8)
-    grown = [cv2.dilate(r.astype(np.uint8), grow) > 0 for r in regions]
+    grown = [grow(r) for r in regions]
     K, opts = _intrinsics(rec / "intrinsics.json"), FeatureOptions()
     spec = json.loads((rec / "meta.json").read_text()).get("spec", {})
 
@@ -88,7 +88,9 @@ def main(argv=None) -> int:
     line("oracle: clean in alpha > 0.02", inliers(np.where(r[..., None], c, x) for x, c, r in zip(snowy, clean, regions)))
     line(f"oracle: clean in it grown {GROW_PX} px", inliers(np.where(r[..., None], c, x)
                                                            for x, c, r in zip(snowy, clean, grown)))
-    line("clean twin, delivered (H.264)", inliers(_delivered(clean, meta["fps"], spec)[:len(snowy)]))
+    delivered = (video.read_video(rec / "clean.mp4")[first:] if (rec / "clean.mp4").is_file()
+                 else _delivered(clean, meta["fps"], spec))
+    line("clean twin, delivered (H.264)", inliers(delivered[:len(snowy)]))
     line("clean twin, lossless", inliers(clean))
     if args.model:
         import torch  # noqa: PLC0415

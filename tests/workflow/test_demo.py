@@ -43,14 +43,20 @@ def _rows(demo) -> dict:
 
 def test_demo_snow_hurts_slam_and_the_model_does_no_harm(demo):
     """Issue 13: on eval_heavy the snow costs the clean twin >= 25 % of its dense points and >= 15 %
-    of its inliers. Issue 14's harm bars: our model keeps the scene (colour shift <= 2 grey levels),
-    changes no more than 0.1 % of its pixels off the snow by more than 10 grey levels (the report's
-    harm flag), is not less stable than its input, loses no inliers on eval_heavy and no SLAM figure by more
-    than 3 % on eval_light."""
+    of its inliers (and >= 25 % of the dense points of the clean twin as delivered, whose lead on
+    inliers is smaller: most of the lossless twin's is the codec's). Issue 14's harm bars: our model
+    keeps the scene (colour shift <= 2 grey levels), changes no more than 0.1 % of its pixels off
+    the snow by more than 10 grey levels (the report's harm flag), is not less stable than its input,
+    loses no inliers on eval_heavy and no SLAM figure by more than 3 % on eval_light."""
     rows = _rows(demo)
     none, clean = rows[("eval_heavy", "none")], rows[("eval_heavy", "clean")]
     assert clean["dense_points"] >= 1.25 * none["dense_points"]
     assert clean["matches_inlier_per_pair"] >= 1.15 * none["matches_inlier_per_pair"]
+    # the clean twin through the input's own H.264: the snow itself (not the codec) costs dense
+    # points and inliers, and the lossless twin's lead on inliers is mostly the codec's
+    delivered = rows[("eval_heavy", "clean_delivered")]
+    assert delivered["dense_points"] >= 1.25 * none["dense_points"]
+    assert none["matches_inlier_per_pair"] < delivered["matches_inlier_per_pair"] < clean["matches_inlier_per_pair"]
     for seq in ("eval_heavy", "eval_light"):
         base, ours = rows[(seq, "none")], rows[(seq, "bvimamba")]
         assert ours["colour_shift_off_snow"] <= 2.0, seq
