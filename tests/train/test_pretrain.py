@@ -77,6 +77,45 @@ def test_check_of_weights_shipped_without_a_log_compares_the_out_of_domain_score
     assert res["steps"] == 4 and res["ok"] and res["difference_db"] == pytest.approx(0.0, abs=1e-9)
 
 
+def test_rescore_rewrites_stale_out_of_domain_figures_with_todays_enhancer(trained, tmp_path):
+    """``--rescore``: shipped weights whose JSON was scored before a change to the enhancer get
+    the figures the product's enhancer gives now (here the run's own, so exactly those)."""
+    import shutil
+
+    root, info, meta = trained
+    shutil.copy(root / "out" / "model.pt", tmp_path / "tiny.pt")
+    stale = {**json.loads(meta.read_text()), "sha256": pretrain.sha256_of(tmp_path / "tiny.pt"),
+             "out_of_domain": {"mean_psnr_gain_db": 9.0}, "snow_free": {"max_changed": 1.0}, "snow_free_items": []}
+    (tmp_path / "tiny.json").write_text(json.dumps(stale))
+    pretrain.rescore(tmp_path / "tiny.json", root)
+    got = json.loads((tmp_path / "tiny.json").read_text())
+    for key in ("out_of_domain", "out_of_domain_items", "out_of_domain_light_snow", "snow_free", "snow_free_items"):
+        assert got[key] == json.loads(json.dumps(info[key])), key  # deterministic on the CPU
+    assert got["sha256"] == stale["sha256"] and got["recipe"] == info["recipe"]
+    assert "snow_free_real" not in got  # no real (image-folder) source in this recipe to judge apart
+
+
+def test_snow_free_frames_of_real_sources_are_judged_apart_from_the_renders(trained, tmp_path):
+    """A rendered clean clip (a ``store``) is a minimal-snow reference with its recording's light
+    snow, so ``snow_free_real`` summarises the real (``images``) sources alone."""
+    import cv2
+
+    from marinesnow.models.checkpoint import load_model
+
+    root, info, _ = trained
+    (root / "frames").mkdir(exist_ok=True)
+    for k, im in enumerate(np.load(root / "scene.npy")):
+        cv2.imwrite(str(root / "frames" / f"{k:03d}.png"), im[:, :, ::-1])
+    doc = {**info["recipe"], "pretrain": {**info["recipe"]["pretrain"], "val_sources": [
+        *info["recipe"]["pretrain"]["val_sources"], {"name": "real", "images": "frames", "size": [64, 48]}]}}
+    model = load_model(root / "out" / "model.pt")
+    _, val, _ = pretrain.pretrain_data(doc, root, model.num_frames)
+    scores = pretrain.out_of_domain_scores(model, doc, root, val)
+    real = [r for r in scores["snow_free_items"] if r["source"] == "real"]
+    assert real and len(real) < len(scores["snow_free_items"])
+    assert scores["snow_free_real"] == pretrain.summarize_change(real)
+
+
 def test_check_refuses_what_it_cannot_compare(trained, tmp_path):
     root, info, meta = trained
     with pytest.raises(UserError, match="no validation at step 3"):

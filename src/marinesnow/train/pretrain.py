@@ -43,7 +43,7 @@ from ..metrics.ood import (
 )
 from ..models.checkpoint import average_models, checkpoints, load_model, model_meta, save_model
 from ..models.presets import model_config
-from ..models.weights import WEIGHTS_DIR, sha256_of
+from ..models.weights import WEIGHTS_DIR, sha256_of, shipped_weights
 from ..outputs import write_json
 from .config import TrainConfig
 from .loop import train
@@ -167,6 +167,35 @@ def _datasets(doc: dict, root: Path, cfg: TrainConfig):
     return train_ds, val, manifest_hash, data_sha256(clean, masks, val)
 
 
+def out_of_domain_scores(model, doc: dict, root: Path, val: list) -> dict:
+    """The JSON's out-of-domain blocks for ``model`` through the product's enhancer (its frame
+    border included): the recipe's validation items, the same with light snow, and snow-free."""
+    enhance = model_enhancer(model)
+    rows = score_items(enhance, val)
+    light = score_items(enhance, light_snow_items(doc, root, model.num_frames))
+    free = score_change(enhance, snow_free_val_items(doc, root, model.num_frames))
+    # real frames (``images``) are snow-free; a rendered store is a clean clip, which (as the paper's
+    # minimal-snow references) carries its recording's light snow: a change there may be a flake
+    real = [r for r in free if r["source"] in {s["name"] for s in doc["pretrain"]["val_sources"] if "images" in s}]
+    return {"out_of_domain": summarize(rows), "out_of_domain_items": rows,
+            "out_of_domain_light_snow": {"strength": LIGHT_SNOW, **summarize(light)},
+            "out_of_domain_light_snow_items": light, "snow_free": summarize_change(free), "snow_free_items": free,
+            **({"snow_free_real": summarize_change(real)} if real else {})}
+
+
+def rescore(meta: str | Path, root: str | Path = ".") -> dict:
+    """Score shipped weights again (their JSON ``meta``, rewritten in place) with today's enhancer,
+    on their recipe's own items: figures taken before a change to the enhancer (the frame border)
+    are not what the product does with them."""
+    meta = Path(meta)
+    info = json.loads(meta.read_text())
+    model = load_model(shipped_weights(meta.stem, meta.parent))
+    _, val, _ = pretrain_data(info["recipe"], Path(root), model.num_frames)
+    info.update(out_of_domain_scores(model, info["recipe"], Path(root), val))
+    write_json(meta, info)
+    return info
+
+
 def run(config: str | Path, out: str | Path, ship: bool = False, root: str | Path = ".") -> dict:
     root, out = Path(root), Path(out)
     doc = yaml.safe_load(Path(config).read_text())
@@ -175,26 +204,19 @@ def run(config: str | Path, out: str | Path, ship: bool = False, root: str | Pat
     summary = train(train_ds, ItemDataset(val), out, cfg, value_range=(0.0, 1.0), resume="auto",
                     data_id=manifest_hash)
     averaged = _average(doc, out, cfg, summary["steps"])
-    model = load_model(out / "model.pt")
-    rows = score_items(model_enhancer(model), val)
-    ood = summarize(rows)
-    light_rows = score_items(model_enhancer(model), light_snow_items(doc, root, model.num_frames))
-    free_rows = score_change(model_enhancer(model), snow_free_val_items(doc, root, model.num_frames))
+    scores = out_of_domain_scores(load_model(out / "model.pt"), doc, root, val)
     command = f"PYTHONPATH=src python -m marinesnow.train.pretrain --config {config} --out {out}" + \
         (" --ship" if ship else "")
     info = {"preset": cfg.preset, "model_config": summary["model_config"], "train_config": cfg.to_dict(),
             "recipe": doc, "manifest_sha256": manifest_hash, "data_sha256": data_hash, "steps": summary["steps"],
             "train_seconds": summary["train_seconds"], "device": summary["device"],
             "validation": {k: summary.get(k) for k in ("val_psnr", "val_ssim", "input_psnr", "input_ssim")},
-            "out_of_domain": ood, "out_of_domain_items": rows,
-            "out_of_domain_light_snow": {"strength": LIGHT_SNOW, **summarize(light_rows)},
-            "out_of_domain_light_snow_items": light_rows,
-            "snow_free": summarize_change(free_rows), "snow_free_items": free_rows, "command": command}
+            **scores, "command": command}
     if (parent := init_provenance(doc)) is not None:
         info["init"] = parent
     if averaged:
         info["averaged_steps"] = averaged
-        info["validation"]["averaged_val_psnr"] = float(np.mean([r["output_psnr"] for r in rows]))
+        info["validation"]["averaged_val_psnr"] = float(np.mean([r["output_psnr"] for r in scores["out_of_domain_items"]]))
     info["validation_log"] = validation_log(out / "log.csv")
     last = [r for r in info["validation_log"] if r["step"] == summary["steps"]]
     if info["validation"]["val_psnr"] is None and last:  # resumed at its last step: the log has it
@@ -363,15 +385,19 @@ def main(argv=None) -> int:
     ap.add_argument("--check", nargs="?", type=int, const=0, metavar="STEPS",
                     help="rebuild the shipped weights from their JSON's recipe (to STEPS, a validated step; "
                          "default all) into --out and compare the validation PSNR (within 0.3 dB)")
-    ap.add_argument("--meta", default=None, help="with --check: the weights' JSON (default resources/weights/tiny.json), "
-                                                 "e.g. resources/candidates/tiny-hardneg.json")
+    ap.add_argument("--meta", default=None, help="with --check or --rescore: the weights' JSON (default resources/weights/tiny.json), "
+                                                 "e.g. a candidate's kept beside its .pt")
+    ap.add_argument("--rescore", action="store_true", help="score --meta's weights again with today's enhancer")
     args = ap.parse_args(argv)
     try:
-        if args.check is not None:
+        if args.rescore:
+            info = rescore(args.meta or WEIGHTS_DIR / "tiny.json", args.root)
+        elif args.check is not None:
             res = check(args.out, args.check or None, args.root, args.meta)
             print(json.dumps(res, indent=1))
             return 0 if res["ok"] else 1
-        info = run(args.config, args.out, args.ship, args.root)
+        else:
+            info = run(args.config, args.out, args.ship, args.root)
     except UserError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
