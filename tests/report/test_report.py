@@ -188,6 +188,19 @@ def test_the_weights_section_shows_the_snow_free_check_and_flags_a_model_that_ch
         line = next(p for p in html.split("<p ") if "Snow-free frames" in p)
         assert ("bad" in line.split(">")[0]) == bad, line
         assert f"{changed:.3%} of a frame changed" in line and "45.5 dB" in line
+    # with the real frames scored apart, the bar judges them; the renders' light snow is a note
+    info["snow_free_real"] = {**info["snow_free"], "items": 2, "max_changed": 0.0, "mean_changed": 0.0}
+    meta.write_text(json.dumps(info))
+    html = weights.render([str(meta)], ctx)
+    line = next(p for p in html.split("<p ") if "Real snow-free frames" in p)
+    assert "bad" not in line.split(">")[0] and "(2 windows" in line
+    assert f"With the rendered clean clips too (4 windows): {SNOW_FREE_CHANGED_MAX * 30:.3%} at worst" in html
+    for gain, bad in ((2.1, False), (1.9, True)):  # the test's own set, judged by the same bars
+        info["test_ood"] = {"strength_1.0": {"items": 10, "mean_psnr_gain_db": gain, "min_psnr_gain_db": 0.6,
+                                             "mean_colour_shift": 0.1}}
+        meta.write_text(json.dumps(info))
+        line = next(p for p in weights.render([str(meta)], ctx).split("<p ") if "test's out-of-domain set" in p)
+        assert ("bad" in line.split(">")[0]) == bad and f"{gain:+.2f} dB (worst +0.60)" in line
 
 
 def test_the_enhancement_section_names_the_kept_overlay_boxes(tmp_path):

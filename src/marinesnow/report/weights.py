@@ -33,14 +33,27 @@ def render(files: list[str], ctx) -> str:
             f'{fmt(o.get("mean_psnr_gain_db"), "{:+.2f}")} dB (worst {fmt(o.get("min_psnr_gain_db"), "{:+.2f}")}), '
             f'mean colour shift off the snow {fmt(o.get("mean_colour_shift"), "{:.2f}")} grey levels '
             f'(bars: never worse, mean ≥ +2 dB, shift ≤ 2).</p>']
-    free = info.get("snow_free")
+    t = (info.get("test_ood") or {}).get("strength_1.0")
+    if t:  # the bars' own sets (tests/metrics/test_ood.py: SUBVO in five waters, heavier snow)
+        ok = t["min_psnr_gain_db"] >= 0 and t["mean_psnr_gain_db"] >= 2 and t["mean_colour_shift"] <= 2
+        body.append(f'<p class="verdict{"" if ok else " bad"}">On the test\'s out-of-domain set '
+                    f'(<code>tests/metrics/test_ood.py</code>, {t["items"]} windows of real SUBVO frames in five '
+                    f'waters): mean PSNR gain {t["mean_psnr_gain_db"]:+.2f} dB (worst {t["min_psnr_gain_db"]:+.2f}), '
+                    f'mean colour shift {t["mean_colour_shift"]:.2f} (the same bars).</p>')
+    free, real = info.get("snow_free"), (info.get("snow_free_real") or {}).get("items") and info["snow_free_real"]
     if free:
-        ok = free["max_changed"] <= SNOW_FREE_CHANGED_MAX
-        body.append(f'<p class="verdict{"" if ok else " bad"}">Snow-free frames of the same sources '
-                    f'({free["items"]} windows, nothing added): {free["max_changed"]:.3%} of a frame changed by more '
-                    f'than 10 grey levels at worst ({free["mean_changed"]:.3%} mean), PSNR against the input '
-                    f'{free["min_psnr_vs_input"]:.1f} dB at worst (bar: at most {SNOW_FREE_CHANGED_MAX:.2%} '
+        judged = real or free
+        ok = judged["max_changed"] <= SNOW_FREE_CHANGED_MAX
+        what = "Real snow-free frames of the same sources" if real else "Snow-free frames of the same sources"
+        body.append(f'<p class="verdict{"" if ok else " bad"}">{what} '
+                    f'({judged["items"]} windows, nothing added): {judged["max_changed"]:.3%} of a frame changed by more '
+                    f'than 10 grey levels at worst ({judged["mean_changed"]:.3%} mean), PSNR against the input '
+                    f'{judged["min_psnr_vs_input"]:.1f} dB at worst (bar: at most {SNOW_FREE_CHANGED_MAX:.2%} '
                     f'changed: off the snow a model changes nothing).</p>')
+        if real:
+            body.append(f'<p class="note">With the rendered clean clips too ({free["items"]} windows): '
+                        f'{free["max_changed"]:.3%} at worst. Those clips are minimal-snow references that carry '
+                        'their recording\'s light snow, so what changes there may be a flake removed.</p>')
     else:
         body.append('<p class="note">These weights\' JSON predates the snow-free check (their change on frames '
                     'without snow was not recorded).</p>')
