@@ -5,7 +5,8 @@
 # half with a burnt-in timecode/depth/heading overlay in input and target alike (snow.overlay,
 # src/marinesnow/dataset/overlay.py); the model is the mean of its checkpoints 200-1000.
 #   PYTHONPATH=src python -m marinesnow.train.pretrain --config config/pretrain.yaml --out results/pretrain
-#   PYTHONPATH=src python -m marinesnow.train.pretrain --config config/pretrain-hardneg.yaml --out results/pretrain-hardneg
+#   PYTHONPATH=src python -m marinesnow.train.pretrain --config config/pretrain-hardneg.yaml --out results/pretrain-hardneg --ship
+# Shipped (stop 31, 2026-12-23) as resources/weights/tiny.pt, with the enhancer's mirrored border.
 # Measured (stage 1 on 2 threads, 51 min of training; this stage on 1 thread beside another run,
 # 17 min): validation PSNR 36.29, 36.41, 36.49, 36.57, 36.42 at steps 200..1000 (input 35.44),
 # the checkpoint average 36.47.

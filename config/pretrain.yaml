@@ -1,5 +1,7 @@
-# Pre-training recipe (what ships: resources/weights/<preset>.pt + .json, with --ship):
-#   PYTHONPATH=src python -m marinesnow.train.pretrain --config config/pretrain.yaml --out results/pretrain --ship
+# Pre-training recipe, stage 1 of what ships (resources/weights/<preset>.pt + .json): this file,
+# then config/pretrain-hardneg.yaml from its last step, which writes them with --ship:
+#   PYTHONPATH=src python -m marinesnow.train.pretrain --config config/pretrain.yaml --out results/pretrain
+#   PYTHONPATH=src python -m marinesnow.train.pretrain --config config/pretrain-hardneg.yaml --out results/pretrain-hardneg --ship
 # Needs the demo's frame and mask stores (`make` builds them: results/store/clean/, results/masks/)
 # and the SUBVO frames beside the repository (../shared/data/subvo, read in place, never copied).
 #
@@ -7,8 +9,8 @@
 # 35.45, 35.25, 35.66, 34.41, 36.11 at steps 400..3200 (not E's: the trajectory wanders with the
 # thread count); its checkpoint average is near the identity (+0.06 dB on the recipe's items), so
 # stage 2 with hard negatives (config/pretrain-hardneg.yaml) starts from its last step, model_last.pt.
-# NOT SHIPPED: the shipped weights are still the identity of the 300-step recipe recorded in
-# resources/weights/tiny.json (`--check` rebuilds from that JSON's recipe, not from this file).
+# Stop 31 (2026-12-23) shipped that two-stage model (resources/weights/tiny.json records both
+# stages' recipes; `--check` rebuilds stage 1 from the JSON when its file is not here).
 # This file is the best candidate so far (2026-12-15, stop 23), run E: out of domain it passes
 # the do-no-harm test at both strengths (+1.00 dB), but fine-tuned by the demo (train.init) it
 # broke SfM on eval_light (ATE 0.165 m vs 0.0013, dense points -8.5 %, reprojection error 0.86 px

@@ -19,6 +19,8 @@ def test_shipped_weights_load_and_match_their_json():
     model = load_model(pt)
     # (a JSON from before a config key was added lacks it; the key's default is what loads)
     assert model.config.head == "gated" and model.config == ModelConfig.from_dict(info["model_config"])
+    # the two-stage recipe's model (config/pretrain-hardneg.yaml), which the demo's train.model matches
+    assert model.config.snow_cues and model.config.darken_only and info["init"]["sha256"]
 
 
 def test_missing_and_corrupt_weights_are_one_line_naming_the_file(tmp_path):
@@ -30,15 +32,3 @@ def test_missing_and_corrupt_weights_are_one_line_naming_the_file(tmp_path):
     with pytest.raises(UserError, match=r"tiny\.pt: is corrupt") as err:
         shipped_weights("tiny", tmp_path)
     assert "\n" not in str(err.value)
-
-
-def test_the_kept_candidate_loads_matches_its_json_and_is_not_the_shipped_model():
-    """resources/candidates/: trained weights that are not shipped (they miss a bar), kept so that
-    no session has to retrain them; each must load through the same sha256 check."""
-    folder = WEIGHTS_DIR.parent / "candidates"
-    pt = shipped_weights("tiny-hardneg", folder)  # the sha256 check against its JSON
-    info = json.loads((folder / "tiny-hardneg.json").read_text())
-    assert info["status"].startswith("NOT SHIPPED") and info["sha256"] != json.loads(
-        (WEIGHTS_DIR / "tiny.json").read_text())["sha256"]
-    model = load_model(pt)
-    assert model.config == ModelConfig.from_dict(info["model_config"]) and model.config.snow_cues
