@@ -93,6 +93,9 @@ def test_rescore_rewrites_stale_out_of_domain_figures_with_todays_enhancer(train
         assert got[key] == json.loads(json.dumps(info[key])), key  # deterministic on the CPU
     assert got["sha256"] == stale["sha256"] and got["recipe"] == info["recipe"]
     assert "snow_free_real" not in got  # no real (image-folder) source in this recipe to judge apart
+    (tmp_path / "bare.json").write_text(json.dumps({"sha256": stale["sha256"]}))
+    with pytest.raises(UserError, match=r"bare\.json: has no pre-training recipe"):
+        pretrain.rescore(tmp_path / "bare.json", root)
 
 
 def test_snow_free_frames_of_real_sources_are_judged_apart_from_the_renders(trained, tmp_path):

@@ -40,7 +40,7 @@ def render(files: list[str], ctx) -> str:
                     f'(<code>tests/metrics/test_ood.py</code>, {t["items"]} windows of real SUBVO frames in five '
                     f'waters): mean PSNR gain {t["mean_psnr_gain_db"]:+.2f} dB (worst {t["min_psnr_gain_db"]:+.2f}), '
                     f'mean colour shift {t["mean_colour_shift"]:.2f} (the same bars).</p>')
-    free, real = info.get("snow_free"), (info.get("snow_free_real") or {}).get("items") and info["snow_free_real"]
+    free, real = info.get("snow_free"), info.get("snow_free_real")
     if free:
         judged = real or free
         ok = judged["max_changed"] <= SNOW_FREE_CHANGED_MAX

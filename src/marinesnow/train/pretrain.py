@@ -188,7 +188,11 @@ def rescore(meta: str | Path, root: str | Path = ".") -> dict:
     on their recipe's own items: figures taken before a change to the enhancer (the frame border)
     are not what the product does with them."""
     meta = Path(meta)
-    info = json.loads(meta.read_text())
+    try:
+        info = json.loads(meta.read_text())
+        info["recipe"]["pretrain"]
+    except (OSError, ValueError, KeyError, TypeError) as err:
+        raise UserError(meta, f"has no pre-training recipe to score its weights on ({type(err).__name__}: {err})") from None
     model = load_model(shipped_weights(meta.stem, meta.parent))
     _, val, _ = pretrain_data(info["recipe"], Path(root), model.num_frames)
     info.update(out_of_domain_scores(model, info["recipe"], Path(root), val))
