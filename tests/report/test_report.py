@@ -180,6 +180,10 @@ def test_the_weights_section_shows_the_snow_free_check_and_flags_a_model_that_ch
     meta.write_text(json.dumps(info))
     ctx = ReportContext(config={"train": {"init": "shipped"}})
     assert "predates the snow-free check" in weights.render([str(meta)], ctx)
+    assert "10 pre-training steps" in weights.render([str(meta)], ctx)
+    info["init"] = {"path": "stage1/model.pt", "steps": 3200}  # a second stage: both stages' steps
+    meta.write_text(json.dumps(info))
+    assert "3200 + 10 pre-training steps" in weights.render([str(meta)], ctx)
     for changed, bad in ((0.0, False), (SNOW_FREE_CHANGED_MAX * 30, True)):
         info["snow_free"] = {"items": 4, "mean_psnr_vs_input": 60.0, "min_psnr_vs_input": 45.5,
                              "max_colour_shift": 0.1, "mean_changed": changed / 2, "max_changed": changed}

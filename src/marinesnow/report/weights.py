@@ -25,11 +25,13 @@ def render(files: list[str], ctx) -> str:
     ran = (f"The demo's model was fine-tuned from <code>{esc(meta.with_suffix('.pt').name)}</code>"
            if init == "shipped" else f"The demo's model started from {esc(init or 'scratch')}")
     o = info.get("out_of_domain") or {}
+    parent = info.get("init") if isinstance(info.get("init"), dict) else {}
+    steps = f'{parent["steps"]} + {info.get("steps")}' if parent.get("steps") else info.get("steps")  # two stages
     body = [f'<p class="note">{ran} (sha256 <code>{esc(info.get("sha256", "")[:16])}</code>, '
-            f'{info.get("steps")} pre-training steps on {esc(str(info.get("device")))}; rebuilt by '
+            f'{steps} pre-training steps on {esc(str(info.get("device")))}; rebuilt by '
             f'<code>{esc(info.get("command", ""))}</code>).</p>',
             f'<p class="verdict{"" if (o.get("min_psnr_gain_db") or -1) >= 0 and (o.get("mean_colour_shift") or 9) <= 2 else " bad"}">'
-            f'Out of domain ({o.get("items")} windows never trained on): mean PSNR gain '
+            f'Out of domain, the recipe\'s validation set ({o.get("items")} windows never trained on): mean PSNR gain '
             f'{fmt(o.get("mean_psnr_gain_db"), "{:+.2f}")} dB (worst {fmt(o.get("min_psnr_gain_db"), "{:+.2f}")}), '
             f'mean colour shift off the snow {fmt(o.get("mean_colour_shift"), "{:.2f}")} grey levels '
             f'(bars: never worse, mean ≥ +2 dB, shift ≤ 2).</p>']
