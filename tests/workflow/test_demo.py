@@ -113,10 +113,15 @@ def test_demo_report_answers_at_a_glance_in_chromium(demo, chromium):
     assert result.images >= 40 and shot.stat().st_size > 100_000
 
 
-def test_demo_model_tiled_equals_untiled(demo, one_torch_thread):
+def test_demo_model_tiled_is_untiled_to_a_grey_level(demo, one_torch_thread):
     """The trained model, tile by tile with the tile and overlap that larger frames get (the
     schema's defaults; the demo's 640x360 frames are one tile), on a real 640x360 window (larger
-    than one such tile): within 1e-4 of one untiled pass, i.e. no seams."""
+    than one such tile): no visible seam. Not exact: the 2-D selective scan runs along flattened
+    rows, so each token's state depends on the whole tile's width, and a wider overlap does not
+    close the gap (measured, the shipped weights fine-tuned: at most 0.80 grey levels at overlap
+    192, 0.87 and 0.66 at 256 and 320; mean 0.0012 levels). So: at most one grey level anywhere,
+    1e-4 on average, on a model that does change the frame (a closed gate passed the old 1e-4 bar
+    trivially: out = input)."""
     import torch
     import yaml
 
@@ -134,7 +139,10 @@ def test_demo_model_tiled_equals_untiled(demo, one_torch_thread):
     with torch.inference_mode():
         full = model(x[None])[0]
         tiled = tiling.tiled_apply(model, x, spec["tile"], spec["overlap"], 1)
-    assert (tiled - full).abs().max().item() <= 1e-4
+    level = 1 / 127.5  # one grey level in the model's [-1, 1] units
+    assert (full - x[len(x) // 2]).abs().max().item() > 10 * level  # the gate is open somewhere
+    assert (tiled - full).abs().max().item() <= level
+    assert (tiled - full).abs().mean().item() <= 1e-4
 
 
 def test_demo_second_run_does_nothing(demo):
