@@ -3,7 +3,11 @@
 A frame of any size is covered by ``tile``×``tile`` windows overlapping by at least
 ``overlap`` pixels; each window of the ``T``-frame input is enhanced on its own (in batches),
 and the outputs are blended with weights that ramp linearly across the middle of each
-overlap (and stay 1 at the frame border), so there are no seams. Tiles inside the frame see
+overlap (and stay 1 at the frame border), so there are no seams: a model whose receptive field
+the overlap covers gives the untiled result; BVI-Mamba's 2-D selective scan runs along flattened
+rows of the whole tile, so its tiles differ from one pass by up to about a grey level (0.8
+measured at the schema's 448/192 on a 640x360 frame, ``tests/workflow/test_demo.py``; a wider
+overlap does not shrink it). Tiles inside the frame see
 their neighbours' pixels; at the frame's own edge :func:`reflect_border` gives the model mirrored
 context (``border``), so the outermost pixels are not where its zero padding begins.
 """
