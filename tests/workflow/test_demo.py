@@ -113,15 +113,17 @@ def test_demo_report_answers_at_a_glance_in_chromium(demo, chromium):
     assert result.images >= 40 and shot.stat().st_size > 100_000
 
 
-def test_demo_model_tiled_is_untiled_to_a_grey_level(demo, one_torch_thread):
+def test_demo_model_tiled_is_untiled_but_for_a_few_grey_levels(demo, one_torch_thread):
     """The trained model, tile by tile with the tile and overlap that larger frames get (the
     schema's defaults; the demo's 640x360 frames are one tile), on a real 640x360 window (larger
     than one such tile): no visible seam. Not exact: the 2-D selective scan runs along flattened
     rows, so each token's state depends on the whole tile's width, and a wider overlap does not
-    close the gap (measured, the shipped weights fine-tuned: at most 0.80 grey levels at overlap
-    192, 0.87 and 0.66 at 256 and 320; mean 0.0012 levels). So: at most one grey level anywhere,
-    1e-4 on average, on a model that does change the frame (a closed gate passed the old 1e-4 bar
-    trivially: out = input)."""
+    close the gap. Measured at the schema's 448/192: the shipped weights fine-tuned by the demo
+    differ by at most 0.80 grey levels (0.87 and 0.66 at overlap 256 and 320), 0.0012 levels on
+    average, 0.0085 % of the values by more than half a level; the shipped weights as they are
+    2.03, 0.0019 and 0.068 %. So: at most 4 grey levels anywhere, 1e-4 (0.013 levels) on average,
+    and 0.5 % of the values over half a level (what rounds to another 8-bit value), on a model
+    that does change the frame (a closed gate passed the old 1e-4 bar trivially: out = input)."""
     import torch
     import yaml
 
@@ -141,8 +143,9 @@ def test_demo_model_tiled_is_untiled_to_a_grey_level(demo, one_torch_thread):
         tiled = tiling.tiled_apply(model, x, spec["tile"], spec["overlap"], 1)
     level = 1 / 127.5  # one grey level in the model's [-1, 1] units
     assert (full - x[len(x) // 2]).abs().max().item() > 10 * level  # the gate is open somewhere
-    assert (tiled - full).abs().max().item() <= level
-    assert (tiled - full).abs().mean().item() <= 1e-4
+    diff = (tiled - full).abs()
+    assert diff.max().item() <= 4 * level and diff.mean().item() <= 1e-4
+    assert (diff > level / 2).float().mean().item() <= 0.005
 
 
 def test_demo_second_run_does_nothing(demo):
