@@ -153,7 +153,8 @@ def test_a_broken_cluster_is_one_line_not_a_hang(cluster, tmp_path):
 def test_every_job_ran_as_a_slurm_job(runs):
     on_slurm, _, planned, output = runs
     ids = SUBMITTED.findall(output)
-    assert len(ids) == sum(planned.values()) == 21, output[-3000:]  # 20 + the clean twin measured like a method
+    # 20 + the clean twin measured like a method, lossless and as delivered
+    assert len(ids) == sum(planned.values()) == 22, output[-3000:]
     jobs = sacct(ids)
     assert sorted(j["JobID"] for j in jobs) == sorted(ids)
     assert {(j["State"], j["Account"], j["Partition"]) for j in jobs} == {("COMPLETED", "marinesnow", "main")}
