@@ -3,9 +3,10 @@
 import numpy as np
 import pytest
 import torch
+import torch.nn.functional as F
 from scipy import ndimage
 
-from marinesnow.models.cues import snow_cues
+from marinesnow.models.cues import dilate, erode, running_max, snow_cues
 
 
 def _reference(x: np.ndarray, k: int, s: int, scale: float) -> np.ndarray:
@@ -50,3 +51,16 @@ def test_a_moving_flake_lights_both_cues_and_the_static_scene_neither():
 def test_cues_need_odd_windows():
     with pytest.raises(ValueError, match="odd"):
         snow_cues(torch.zeros(1, 5, 3, 8, 8), k=4)
+
+
+@pytest.mark.parametrize("k", [1, 3, 5, 7, 9, 11, 15, 17])
+@pytest.mark.parametrize("shape", [(2, 3, 23, 31), (1, 1, 4, 6), (3, 2, 1, 40)])
+def test_running_max_dilation_and_erosion_are_max_pool_bit_for_bit(k, shape):
+    # PyTorch's max-pool is the obvious reference; quantised values make ties, and windows wider than the frame occur
+    rng = np.random.default_rng(k * 100 + shape[2])
+    for x in (torch.from_numpy(rng.uniform(-1, 1, shape).astype(np.float32)),
+              torch.from_numpy(rng.integers(0, 4, shape).astype(np.float32))):
+        assert torch.equal(running_max(x, k, -1), F.max_pool2d(x, (1, k), 1, (0, k // 2)))
+        assert torch.equal(running_max(x, k, -2), F.max_pool2d(x, (k, 1), 1, (k // 2, 0)))
+        assert torch.equal(dilate(x, k), F.max_pool2d(x, k, 1, k // 2))
+        assert torch.equal(erode(x, k), -F.max_pool2d(-x, k, 1, k // 2))

@@ -29,14 +29,36 @@ import torch.nn.functional as F
 CUES = ("spatial", "temporal")
 
 
-def erode(x: torch.Tensor, k: int) -> torch.Tensor:
-    """Grey erosion of ``(N, C, H, W)`` with a ``k × k`` square (``k`` odd; the border is not padded with values)."""
-    return -F.max_pool2d(-x, k, 1, k // 2)
+def running_max(x: torch.Tensor, k: int, dim: int) -> torch.Tensor:
+    """The maximum over a centred window of ``k`` (odd) along ``dim`` (-1 or -2), nothing beyond the ends.
+
+    Equals ``F.max_pool2d`` with a ``1 × k`` (``k × 1``) window, stride 1 and padding ``k // 2``,
+    bit for bit, in ``O(log k)`` whole-tensor ``maximum`` ops: windows of 1, 2, 4, … ``w`` by
+    doubling, then ``k = `` two windows of ``w ≥ k / 2`` overlapping. PyTorch's CPU max-pool
+    compares every pixel's ``k × k`` neighbours one by one (a 9 × 9 window of a 672 × 384 frame took
+    ~100 ms of one core, a quarter of the model's inference); this takes ~2 ms.
+    """
+    r = k // 2
+    if r == 0:
+        return x
+    n = x.shape[dim]
+    p = F.pad(x, (r, r, 0, 0) if dim == -1 else (0, 0, r, r), value=float("-inf"))
+    w = 1
+    while 2 * w <= k:  # p[i] := max over [i, i + 2w) of the padded row
+        p = torch.maximum(p.narrow(dim, 0, p.shape[dim] - w), p.narrow(dim, w, p.shape[dim] - w))
+        w *= 2
+    return torch.maximum(p.narrow(dim, 0, n), p.narrow(dim, k - w, n))
 
 
 def dilate(x: torch.Tensor, k: int) -> torch.Tensor:
-    """Grey dilation of ``(N, C, H, W)`` with a ``k × k`` square (``k`` odd)."""
-    return F.max_pool2d(x, k, 1, k // 2)
+    """Grey dilation of ``(N, C, H, W)`` with a ``k × k`` square (``k`` odd): a max-pool with
+    stride 1 and padding ``k // 2``, separable (rows, then columns)."""
+    return running_max(running_max(x, k, -1), k, -2)
+
+
+def erode(x: torch.Tensor, k: int) -> torch.Tensor:
+    """Grey erosion of ``(N, C, H, W)`` with a ``k × k`` square (``k`` odd; the border is not padded with values)."""
+    return -dilate(-x, k)
 
 
 def snow_cues(x: torch.Tensor, k: int = 9, s: int = 5, scale: float = 4.0) -> torch.Tensor:

@@ -13,6 +13,8 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
+from marinesnow.models.cues import dilate as square_dilation
+
 KINDS = ("l1", "harmless")
 
 
@@ -22,7 +24,7 @@ def snow_region(centre: torch.Tensor, clean: torch.Tensor, threshold: float, dil
     levels = (centre - clean).abs().amax(dim=1, keepdim=True) * 127.5
     m = (levels > threshold).float()
     if dilate > 0:
-        m = F.max_pool2d(m, 2 * dilate + 1, stride=1, padding=dilate)
+        m = square_dilation(m, 2 * dilate + 1)
     return m
 
 
