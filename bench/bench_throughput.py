@@ -4,8 +4,9 @@ Side by side in one run, alternating the two sides, a fresh process per measurem
 
 * **train**: one optimizer step (forward, L1 loss, backward, Adam) of BVI-Mamba, the ``tiny``
   preset at the demo's ``train.batch_size`` and ``dataset.augment.crop`` and the ``paper`` preset
-  at batch 1 and ``--paper-crop`` (default 128: 512² takes minutes per step on a CPU), each side
-  with its own code; samples per CPU second (and per wall second) of the step, after a warm-up.
+  at batch 1 and ``--paper-crop`` (default 128: 512² takes minutes per step on a CPU), both with
+  the side's demo ``train.model`` options where its code has them (the snow cues, the gate), each
+  side with its own code; samples per CPU second (and per wall second) of the step, after a warm-up.
 * **enhance**: the model method (each side's ``model_method``, its own demo config's ``bvimamba``
   tile, overlap and batch; one checkpoint for both) over consecutive windows of a generated clip
   at 640×360 and 2048×1080, with each frame's features cached as in a real run; frames per CPU
@@ -50,7 +51,11 @@ if job["what"] == "train":
         keep_freed_memory = lambda: None  # noqa: E731
     keep_freed_memory()
     from marinesnow.models.bvimamba import build_model
-    model = build_model(job["preset"]).train()
+    try:  # the side's demo train.model options (the snow cues, the gate's settings) where it has them
+        from marinesnow.models.presets import model_config
+        model = build_model(model_config(job["preset"], job["model"])).train()
+    except (ImportError, TypeError):
+        model = build_model(job["preset"]).train()
     opt = torch.optim.Adam(model.parameters(), lr=1e-3)
     B, S = job["batch"], job["crop"]
     x = torch.rand(B, 5, 3, S, S) * 2 - 1
@@ -113,11 +118,12 @@ def run_child(root: Path, job: dict, threads: int) -> dict:
 def jobs_for(root: Path, args) -> dict[str, dict]:
     cfg = demo_config(root)
     spec = {k: v for k, v in cfg["enhance"]["methods"]["bvimamba"].items() if k in ("tile", "overlap", "batch")}
+    model = cfg["train"].get("model") or {}
     jobs = {
         "train tiny samples/s": dict(what="train", preset=cfg["train"]["preset"], batch=cfg["train"]["batch_size"],
-                                     crop=cfg["dataset"]["augment"]["crop"], steps=args.steps),
+                                     crop=cfg["dataset"]["augment"]["crop"], steps=args.steps, model=model),
         "train paper samples/s": dict(what="train", preset="paper", batch=1, crop=args.paper_crop,
-                                      steps=max(1, args.steps // 2)),
+                                      steps=max(1, args.steps // 2), model=model),
         "enhance 640x360 frames/s": dict(what="enhance", spec=spec, checkpoint=str(args.checkpoint), h=360, w=640,
                                          frames=args.frames),
     }
