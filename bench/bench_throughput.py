@@ -8,7 +8,7 @@ Side by side in one run, alternating the two sides, a fresh process per measurem
   the side's demo ``train.model`` options where its code has them (the snow cues, the gate), each
   side with its own code; samples per CPU second (and per wall second) of the step, after a warm-up.
 * **enhance**: the model method (each side's ``model_method``, its own demo config's ``bvimamba``
-  tile, overlap and batch; one checkpoint for both) over consecutive windows of a generated clip
+  tile, overlap and batch; one checkpoint for both unless ``--peer-checkpoint``) over consecutive windows of a generated clip
   at 640×360 and 2048×1080, with each frame's features cached as in a real run; frames per CPU
   second and per wall second, after the first ``T // 2 + 1`` windows (warm-up: from then on each window brings one
   new frame, as everywhere in a video but its first frames).
@@ -115,7 +115,7 @@ def run_child(root: Path, job: dict, threads: int) -> dict:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def jobs_for(root: Path, args) -> dict[str, dict]:
+def jobs_for(root: Path, args, checkpoint: Path) -> dict[str, dict]:
     cfg = demo_config(root)
     spec = {k: v for k, v in cfg["enhance"]["methods"]["bvimamba"].items() if k in ("tile", "overlap", "batch")}
     model = cfg["train"].get("model") or {}
@@ -124,11 +124,11 @@ def jobs_for(root: Path, args) -> dict[str, dict]:
                                      crop=cfg["dataset"]["augment"]["crop"], steps=args.steps, model=model),
         "train paper samples/s": dict(what="train", preset="paper", batch=1, crop=args.paper_crop,
                                       steps=max(1, args.steps // 2), model=model),
-        "enhance 640x360 frames/s": dict(what="enhance", spec=spec, checkpoint=str(args.checkpoint), h=360, w=640,
+        "enhance 640x360 frames/s": dict(what="enhance", spec=spec, checkpoint=str(checkpoint), h=360, w=640,
                                          frames=args.frames),
     }
     if not args.skip_2k:
-        jobs["enhance 2048x1080 frames/s"] = dict(what="enhance", spec=spec, checkpoint=str(args.checkpoint),
+        jobs["enhance 2048x1080 frames/s"] = dict(what="enhance", spec=spec, checkpoint=str(checkpoint),
                                                   h=1080, w=2048, frames=max(1, args.frames // 2))
     return {k: v for k, v in jobs.items() if not args.only or any(o in k for o in args.only.split(","))}
 
@@ -157,6 +157,8 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=4, help="timed frames per process at 640x360 (half at 2K)")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--checkpoint", help="model for both sides (default results/train/model.pt, else a fresh tiny)")
+    ap.add_argument("--peer-checkpoint", help="the peer's model, where its code cannot load this side's (its own "
+                    "shipped weights, say: each side's demo model); default --checkpoint")
     ap.add_argument("--skip-2k", action="store_true", help="leave out 2048x1080 (about a minute per frame)")
     ap.add_argument("--only", help="comma-separated substrings of the figures to run")
     args = ap.parse_args()
@@ -172,7 +174,8 @@ def main() -> None:
             peer = worktree
         try:
             sides = {"this": ROOT, "peer": peer}
-            jobs = {s: jobs_for(r, args) for s, r in sides.items()}
+            ckpt = {"this": args.checkpoint, "peer": Path(args.peer_checkpoint or args.checkpoint)}
+            jobs = {s: jobs_for(r, args, ckpt[s]) for s, r in sides.items()}
             res: dict = {s: {k: [] for k in jobs[s]} for s in sides}
             for rep in range(args.repeats):
                 for key in jobs["this"]:
