@@ -35,8 +35,8 @@ def running_max(x: torch.Tensor, k: int, dim: int) -> torch.Tensor:
     Equals ``F.max_pool2d`` with a ``1 × k`` (``k × 1``) window, stride 1 and padding ``k // 2``,
     bit for bit, in ``O(log k)`` whole-tensor ``maximum`` ops: windows of 1, 2, 4, … ``w`` by
     doubling, then ``k = `` two windows of ``w ≥ k / 2`` overlapping. PyTorch's CPU max-pool
-    compares every pixel's ``k × k`` neighbours one by one (a 9 × 9 window of a 672 × 384 frame took
-    ~100 ms of one core, a quarter of the model's inference); this takes ~2 ms.
+    compares every pixel's ``k × k`` neighbours one by one: a 9 × 9 window of a 672 × 384 frame took
+    ~100 ms of one core (this: ~2 ms), and the cues' pools a sixth of the model's inference.
     """
     r = k // 2
     if r == 0:
