@@ -100,8 +100,9 @@ $defs:
           default: 192
           description: >
             tile overlap in pixels, smaller than the tile. 192: a tile's edge effect reaches
-            ~40 px in and the feathering gives its outer quarter no weight, so tiled equals
-            untiled within 1e-4 (at 32 it was measured 0.29 off)
+            ~40 px in and the feathering gives its outer quarter no weight, so no seam shows;
+            the selective scan still makes tiles differ from one pass by up to about a grey
+            level (see enhance/tiling.py; without overlap the seam is ~15 levels)
         batch: {type: integer, minimum: 1, default: 1, description: "tiles per forward pass"}
         border:
           type: integer
