@@ -2,7 +2,7 @@
 
 Side by side in one run, alternating the two sides, a fresh process per measurement:
 
-* **train**: one optimizer step (forward, L1 loss, backward, Adam) of BVI-Mamba, the ``tiny``
+* **train**: one optimizer step (forward, L1 loss, backward, the side's Adam) of BVI-Mamba, the ``tiny``
   preset at the demo's ``train.batch_size`` and ``dataset.augment.crop`` and the ``paper`` preset
   at batch 1 and ``--paper-crop`` (default 128: 512² takes minutes per step on a CPU), both with
   the side's demo ``train.model`` options where its code has them (the snow cues, the gate), each
@@ -56,7 +56,11 @@ if job["what"] == "train":
         model = build_model(model_config(job["preset"], job["model"])).train()
     except (ImportError, TypeError):
         model = build_model(job["preset"]).train()
-    opt = torch.optim.Adam(model.parameters(), lr=1e-3)
+    try:  # the side's own optimizer, as train() builds it
+        from marinesnow.train.loop import adam
+        opt = adam(model.parameters(), 1e-3)
+    except ImportError:
+        opt = torch.optim.Adam(model.parameters(), lr=1e-3)
     B, S = job["batch"], job["crop"]
     x = torch.rand(B, 5, 3, S, S) * 2 - 1
     y = torch.rand(B, 3, S, S) * 2 - 1

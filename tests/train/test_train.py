@@ -13,7 +13,7 @@ from marinesnow.errors import UserError
 from marinesnow.models.checkpoint import checkpoints, load_checkpoint, load_model, model_meta
 from marinesnow.train.config import TrainConfig
 from marinesnow.train.log import LOG_FIELDS, read_log
-from marinesnow.train.loop import to_model_range, train
+from marinesnow.train.loop import adam, to_model_range, train
 
 # the plain gated head (an alpha floor keeps the gate shut at first, and this overfits in 150 steps)
 MICRO = dict(depths=[1, 1], heads=[1, 1], embed_dim=8, num_feat=8, deformable_groups=2, extract_blocks=0,
@@ -129,6 +129,27 @@ def test_auto_resume_ignores_another_runs_checkpoints(tmp_path):
     assert s["steps"] == 3 and [r["step"] for r in read_log(tmp_path / "log.csv")] == [1, 2, 3]
     with pytest.raises(UserError, match="another config"):
         train(SnowPairs(4), None, tmp_path, config(steps=4), resume=True, progress=False)
+
+
+def test_fused_adam_makes_the_per_tensor_loops_update():
+    # train()'s optimizer (one fused kernel) against PyTorch's default Adam, over steps with
+    # changing gradients, on tensors of several shapes: the same parameters to float rounding
+    g = torch.Generator().manual_seed(0)
+    shapes = [(3,), (8, 5), (4, 2, 3, 3), (1,)]
+    ref = [torch.randn(s, generator=g).requires_grad_() for s in shapes]
+    fused = [p.detach().clone().requires_grad_() for p in ref]
+    start = [p.detach().clone() for p in ref]
+    o_ref = torch.optim.Adam(ref, lr=1e-2, betas=(0.8, 0.95))
+    o_fused = adam(fused, 1e-2, (0.8, 0.95))
+    for _ in range(20):
+        grads = [torch.randn(s, generator=g) for s in shapes]
+        for ps, opt in ((ref, o_ref), (fused, o_fused)):
+            for p, gr in zip(ps, grads):
+                p.grad = gr.clone()
+            opt.step()
+    assert min((a - b).abs().max().item() for a, b in zip(ref, start)) > 5e-3  # every tensor moved
+    for a, b in zip(ref, fused):
+        torch.testing.assert_close(b, a, rtol=1e-5, atol=1e-6)
 
 
 def test_value_ranges():
