@@ -167,6 +167,24 @@ def test_the_training_section_reads_its_log_without_torch():
     assert subprocess.run([sys.executable, "-c", code], timeout=120).returncode == 0
 
 
+def test_the_training_section_flags_a_diverged_alignment(tmp_path):
+    import json
+
+    from marinesnow.report import train as train_section
+
+    def page(level0_px):
+        stats = {name: {"mean_abs_offset_px": px, "open_taps": 0.5, "diverged": px > 50}
+                 for name, px in (("level 2", 0.5), ("level 0", level0_px), ("cascade", 1.0))}
+        path = tmp_path / f"summary_{level0_px}.json"
+        path.write_text(json.dumps({"preset": "tiny", "steps": 1, "alignment_offsets": stats}))
+        return train_section.render([str(path)], ReportContext(config={}))
+
+    bad, good = page(63.4), page(0.7)
+    assert "level 0 63.4 px (50 % of taps open)" in bad and "verdict bad" in bad
+    assert "<b>level 0 diverged</b>" in bad
+    assert "level 0 0.7 px" in good and "diverged" not in good and "verdict bad" not in good
+
+
 def test_the_weights_section_shows_the_snow_free_check_and_flags_a_model_that_changes_frames(tmp_path):
     import json
 

@@ -4,6 +4,7 @@ model file that loads without the training config."""
 from __future__ import annotations
 
 import csv
+import json
 import os
 
 import pytest
@@ -108,6 +109,10 @@ def test_log_and_summary_columns(tmp_path):
     assert rows[1]["input_psnr"] and float(rows[0]["samples_per_s"]) > 0
     assert s["psnr_gain_db"] == pytest.approx(s["val_psnr"] - s["input_psnr"])
     assert (tmp_path / "summary.json").exists()
+    # the alignment's offsets on the first test item, per DCN, as models.diagnostics measures them
+    assert list(s["alignment_offsets"]) == ["level 2", "level 1", "level 0", "cascade"]
+    assert all(v["mean_abs_offset_px"] >= 0 and 0 <= v["open_taps"] <= 1 for v in s["alignment_offsets"].values())
+    assert json.loads((tmp_path / "summary.json").read_text())["alignment_offsets"] == s["alignment_offsets"]
 
 
 def test_user_errors(tmp_path):

@@ -45,6 +45,18 @@ def _fmt(v, nd=2) -> str:
     return fmt(v, f"{{:.{nd}f}}")
 
 
+def _alignment(stats: dict) -> str:
+    """One line: the mean absolute offset of each alignment DCN on the first test item, flagged
+    where one diverged (models.diagnostics: over BasicSR's 50 px, the DCN aligns nothing)."""
+    bad = [k for k, v in stats.items() if v.get("diverged")]
+    parts = ", ".join(f'{esc(k)} {v["mean_abs_offset_px"]:.1f} px ({100 * v["open_taps"]:.0f} % of taps open)'
+                      for k, v in stats.items())
+    verdict = (f" <b>{esc(', '.join(bad))} diverged</b> (over BasicSR's threshold): it no longer aligns "
+               "at that level." if bad else "")
+    return (f'<p class="{"verdict bad" if bad else "note"}">Alignment, mean |offset| of each deformable '
+            f'convolution on the first test item: {parts}.{verdict}</p>')
+
+
 def render(files: list[str], ctx) -> str:
     log_csv = next((Path(f) for f in files if f.endswith(".csv")), None)
     summary = next((Path(f) for f in files if f.endswith(".json")), None)
@@ -65,6 +77,8 @@ def render(files: list[str], ctx) -> str:
                 [("snowy input", _fmt(s["input_psnr"]), _fmt(s["input_ssim"], 4)),
                  ("BVI-Mamba", _fmt(s["val_psnr"]), _fmt(s["val_ssim"], 4)),
                  ("gain", f"{s['val_psnr'] - s['input_psnr']:+.2f}", f"{s['val_ssim'] - s['input_ssim']:+.4f}")]))
+        if s.get("alignment_offsets"):
+            body.append(_alignment(s["alignment_offsets"]))
     if rows:
         body.append(f'<img src="{_curve_png(rows)}" alt="training curves" style="max-width:100%">')
     if not body:

@@ -48,6 +48,7 @@ from ..models.checkpoint import (
     save_checkpoint,
     save_model,
 )
+from ..models.diagnostics import DIVERGED_PX, alignment_offsets, diverged
 from ..models.presets import model_config
 from ..models.runtime import keep_freed_memory
 from ..models.weights import resolve_init
@@ -311,7 +312,21 @@ def train(train_ds, val_ds, out_dir: str | os.PathLike, cfg: TrainConfig, *, val
         bar.close()
         if csv_log is not None:
             csv_log.close()
+    if rank == 0 and val_ds is not None and len(val_ds):
+        last_val = {**last_val, "alignment_offsets": _alignment(run, val_ds, value_range)}
     return _finish(run, cfg, out, per_epoch, n, params, time.perf_counter() - t_start, rates, last_val)
+
+
+def _alignment(run: _Run, val_ds, value_range) -> dict:
+    """The offsets of the alignment's DCNs on the first test item (:mod:`..models.diagnostics`),
+    with a warning where they diverged, as BasicSR warns for EDVR."""
+    frames, _ = val_ds[0]
+    stats = alignment_offsets(run.model, to_model_range(frames, value_range).unsqueeze(0).to(run.device))
+    for name in diverged(stats):
+        log.warning("the alignment's %s DCN predicts offsets of %.0f px on average (over %.0f px: it has diverged "
+                    "and aligns nothing; %.0f%% of its taps open)", name, stats[name]["mean_abs_offset_px"],
+                    DIVERGED_PX, 100 * stats[name]["open_taps"])
+    return stats
 
 
 def _validate(run: _Run, cfg: TrainConfig, val_ds, value_range, total: int, lv, row: dict) -> dict:
