@@ -312,9 +312,10 @@ def train(train_ds, val_ds, out_dir: str | os.PathLike, cfg: TrainConfig, *, val
         bar.close()
         if csv_log is not None:
             csv_log.close()
+    elapsed = time.perf_counter() - t_start
     if rank == 0 and val_ds is not None and len(val_ds):
         last_val = {**last_val, "alignment_offsets": _alignment(run, val_ds, value_range)}
-    return _finish(run, cfg, out, per_epoch, n, params, time.perf_counter() - t_start, rates, last_val)
+    return _finish(run, cfg, out, per_epoch, n, params, elapsed, rates, last_val)
 
 
 def _alignment(run: _Run, val_ds, value_range) -> dict:
