@@ -174,7 +174,7 @@ def test_the_training_section_flags_a_diverged_alignment(tmp_path):
 
     def page(level0_px):
         stats = {name: {"mean_abs_offset_px": px, "open_taps": 0.5, "diverged": px > 50}
-                 for name, px in (("level 2", 0.5), ("level 0", level0_px), ("cascade", 1.0))}
+                 for name, px in (("cascade", 1.0), ("level 0", level0_px), ("level 2", 0.5))}  # as JSON sorts them
         path = tmp_path / f"summary_{level0_px}.json"
         path.write_text(json.dumps({"preset": "tiny", "steps": 1, "alignment_offsets": stats}))
         return train_section.render([str(path)], ReportContext(config={}))
@@ -183,6 +183,7 @@ def test_the_training_section_flags_a_diverged_alignment(tmp_path):
     assert "level 0 63.4 px (50 % of taps open)" in bad and "verdict bad" in bad
     assert "<b>level 0 diverged</b>" in bad
     assert "level 0 0.7 px" in good and "diverged" not in good and "verdict bad" not in good
+    assert good.index("level 2") < good.index("level 0") < good.index("cascade")  # coarse to fine
 
 
 def test_the_weights_section_shows_the_snow_free_check_and_flags_a_model_that_changes_frames(tmp_path):

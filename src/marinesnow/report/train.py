@@ -48,6 +48,8 @@ def _fmt(v, nd=2) -> str:
 def _alignment(stats: dict) -> str:
     """One line: the mean absolute offset of each alignment DCN on the first test item, flagged
     where one diverged (models.diagnostics: over BasicSR's 50 px, the DCN aligns nothing)."""
+    order = ["level 2", "level 1", "level 0", "cascade"]  # coarse to fine, as they run (the JSON sorts its keys)
+    stats = dict(sorted(stats.items(), key=lambda kv: order.index(kv[0]) if kv[0] in order else len(order)))
     bad = [k for k, v in stats.items() if v.get("diverged")]
     parts = ", ".join(f'{esc(k)} {v["mean_abs_offset_px"]:.1f} px ({100 * v["open_taps"]:.0f} % of taps open)'
                       for k, v in stats.items())
