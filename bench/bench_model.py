@@ -49,7 +49,8 @@ def step_time(model, x, y, opt, repeats: int, cuda: bool, amp: bool) -> float:
 
 
 def deform_bench(size: int, repeats: int) -> list[str]:
-    from marinesnow.models.deform import deform_conv2d_simple, deform_conv2d_torch
+    from marinesnow.models.deform import deform_conv2d_torch
+    from marinesnow.models.deform_reference import deform_conv2d_simple
 
     lines = []
     g = torch.Generator().manual_seed(0)

@@ -18,13 +18,8 @@ import torch
 import torch.nn.functional as F
 
 from marinesnow.models import deform, native
-from marinesnow.models.deform import (
-    ModulatedDeformConv2d,
-    deform_conv2d_loop,
-    deform_conv2d_native,
-    deform_conv2d_simple,
-    deform_conv2d_torch,
-)
+from marinesnow.models.deform import ModulatedDeformConv2d, deform_conv2d_native, deform_conv2d_torch
+from marinesnow.models.deform_reference import deform_conv2d_loop, deform_conv2d_simple
 
 try:
     from torchvision.ops import deform_conv2d as tv_deform_conv2d
@@ -164,6 +159,30 @@ def test_module_equals_loop_reference_with_learned_offsets():
         for fmt in (torch.contiguous_format, torch.channels_last):
             got = m(x.contiguous(memory_format=fmt), guide.contiguous(memory_format=fmt))
             assert rel(got, want) <= 1e-5
+
+
+@pytest.mark.parametrize("bound", [0.5, 3.0])
+def test_bounded_module_samples_at_bound_tanh_of_its_offsets(bound):
+    # offsets of a few pixels through b·tanh(Δ / b): the inference (native, in place) path, both
+    # layouts, and the autograd path all equal the loop at the bounded offsets
+    m = learned_module(8, 6, 4)
+    m.max_offset = bound
+    x, guide = torch.randn(2, 8, 7, 9), torch.randn(2, 8, 7, 9)
+    with torch.no_grad():
+        o = m.conv_offset(guide)
+        assert o[:, :72].abs().max() > 2 * bound  # the bound must bite
+        want = deform_conv2d_loop(x, bound * torch.tanh(o[:, :72] / bound), m.weight, m.bias, 1, 1, 1,
+                                  torch.sigmoid(o[:, 72:]))
+        unbounded = deform_conv2d_loop(x, o[:, :72], m.weight, m.bias, 1, 1, 1, torch.sigmoid(o[:, 72:]))
+        assert rel(unbounded, want) > 1e-2
+        for fmt in (torch.contiguous_format, torch.channels_last):
+            got = m(x.contiguous(memory_format=fmt), guide.contiguous(memory_format=fmt))
+            assert rel(got, want) <= 1e-5
+    xg = x.clone().requires_grad_()
+    got = m(xg, guide)
+    assert rel(got.detach(), want) <= 1e-5
+    (g,) = torch.autograd.grad(got.sum(), xg)
+    assert torch.isfinite(g).all()
 
 
 # --------------------------------------------------------------------------- the native kernel

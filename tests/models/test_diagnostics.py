@@ -9,6 +9,7 @@ from scipy.ndimage import gaussian_filter
 
 from marinesnow.models.bvimamba import build_model
 from marinesnow.models.diagnostics import DIVERGED_PX, alignment_offsets, diverged
+from marinesnow.models.presets import PRESETS
 from marinesnow.models.weights import shipped_weights
 
 
@@ -19,6 +20,10 @@ def _set_offsets(dcn, offset: float, mask_logit: float) -> None:
         dcn.conv_offset.weight.zero_()
         dcn.conv_offset.bias[:2 * n] = offset
         dcn.conv_offset.bias[2 * n:] = mask_logit
+
+
+def _tiny() -> dict:
+    return dict(PRESETS["tiny"])
 
 
 def static_window(h=48, w=64, seed=0) -> torch.Tensor:
@@ -46,6 +51,20 @@ def test_offsets_are_read_per_level_from_each_dcn():
     assert diverged(stats) == ["cascade"]
     assert model.training  # left as it was, and no hook left behind
     assert all(not m._forward_hooks for m in model.modules())
+
+
+def test_a_bounded_model_reports_the_offsets_it_samples_with():
+    # model {offset_bound: 4}: a conv asking for 100 px samples at 4·tanh(25) = 4 px, and the
+    # diagnostic says so (it reads the raw conv output, then bounds it as the layer does)
+    torch.manual_seed(0)
+    model = build_model({**_tiny(), "offset_bound": 4.0})
+    pcd = model.frontend.pcd
+    assert all(d.max_offset == 4.0 for d in (*pcd.dcn, pcd.cas_dcn))
+    for d in (*pcd.dcn, pcd.cas_dcn):
+        _set_offsets(d, 2 * DIVERGED_PX, 10.0)
+    stats = alignment_offsets(model, static_window())
+    assert all(s["mean_abs_offset_px"] == pytest.approx(4.0) for s in stats.values()) and not diverged(stats)
+    assert build_model("tiny").frontend.pcd.cas_dcn.max_offset == 0.0  # the default leaves them free
 
 
 @pytest.mark.xfail(strict=True, reason=(

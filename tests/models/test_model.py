@@ -112,6 +112,9 @@ def test_presets_are_data_and_bad_ones_fail_clearly():
         model_config("tiny", {"heads": [3, 3, 3, 3]})
     with pytest.raises(ValueError, match="frames"):
         ModelConfig(frames=4)
+    with pytest.raises(UserError, match="offset_bound must be >= 0"):
+        model_config("tiny", {"offset_bound": -1})
+    assert model_config("tiny", {"offset_bound": 10}).offset_bound == 10.0
     with pytest.raises(ValueError, match="takes 5 frames"):
         micro()(torch.zeros(1, 3, 3, 8, 8))
 

@@ -128,6 +128,20 @@ def test_user_errors(tmp_path):
     assert (TrainConfig.from_dict({"steps": 3, "epochs": 2}).steps, TrainConfig.from_dict({"steps": 3}).epochs) == (3, None)
 
 
+def test_init_may_bound_the_offsets_of_unbounded_weights_and_nothing_else(tmp_path):
+    train(SnowPairs(4), None, tmp_path / "a", config(steps=2), progress=False)
+    init = tmp_path / "a" / "model.pt"
+    bounded = config(steps=1, lr=1e-9, init=str(init), model={**MICRO, "offset_bound": 10.0})
+    train(SnowPairs(4), None, tmp_path / "b", bounded, progress=False)
+    a, b = load_model(init), load_model(tmp_path / "b" / "model.pt")
+    assert b.config.offset_bound == 10.0 and a.config.offset_bound == 0.0
+    wa, wb = a.state_dict(), b.state_dict()
+    assert max((wa[k] - wb[k]).abs().max().item() for k in wa) < 1e-6  # started from those weights
+    with pytest.raises(UserError, match="holds a"):
+        train(SnowPairs(4), None, tmp_path / "c", config(steps=1, init=str(init), model={**MICRO, "num_feat": 16}),
+              progress=False)
+
+
 def test_auto_resume_ignores_another_runs_checkpoints(tmp_path):
     train(SnowPairs(4), None, tmp_path, config(steps=3), progress=False)
     s = train(SnowPairs(4), None, tmp_path, config(steps=3, lr=5e-4), resume="auto", progress=False)

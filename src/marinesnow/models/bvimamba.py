@@ -80,7 +80,7 @@ class BVIMamba(nn.Module):
         super().__init__()
         self.config = cfg
         self.frontend = AlignmentFrontEnd(cfg.frames, cfg.in_ch, cfg.num_feat, cfg.deformable_groups,
-                                          cfg.extract_blocks, cfg.reconstruct_blocks)
+                                          cfg.extract_blocks, cfg.reconstruct_blocks, cfg.offset_bound)
         self.unet = EnhancementUNet(cfg, scan_backend)
         self.apply(_init_linear)
         if cfg.residual:

@@ -218,7 +218,7 @@ def deform_conv2d_torch(input, offset, weight, bias=None, stride=1, padding=0, d
     Per offset group, one ``grid_sample`` of the group's channels at all ``kh·kw`` taps, the
     mask multiplied in, and one matrix product accumulated into a ``(B, C_out, P)`` result,
     returned as a contiguous ``(B, C_out, H_out, W_out)`` tensor. Compared
-    with :func:`deform_conv2d_simple` it never builds the ``(…, 2)`` grid by stacking (the input
+    with :func:`~marinesnow.models.deform_reference.deform_conv2d_simple` it never builds the ``(…, 2)`` grid by stacking (the input
     is read transposed, so the offsets' own (Δy, Δx) order is ``grid_sample``'s (x, y) order and
     each grid coordinate is one multiply-add into place, with a cached base), never
     concatenates the groups' columns (for ``groups == 1``), and, without autograd, applies the
@@ -285,100 +285,23 @@ def deform_conv2d_torch(input, offset, weight, bias=None, stride=1, padding=0, d
                      groups, cg, oh, ow)
 
 
-def deform_conv2d_simple(input, offset, weight, bias=None, stride=1, padding=0, dilation=1, mask=None):
-    """The first pure PyTorch kernel: one ``grid_sample`` of all groups, then one matrix product.
-
-    Kept as the plain vectorised peer of :func:`deform_conv2d_torch` (tests, benchmarks).
-    """
-    (sh, sw), (ph, pw), (dh, dw), (B, C, H, W), (cout, cg, kh, kw), K, groups, (oh, ow), G = _geometry(
-        input, offset, weight, mask, stride, padding, dilation)
-
-    # Sampling positions in input pixels: (B, G, K, oh, ow) for rows and for columns.
-    off = offset.reshape(B, G, K, 2, oh, ow)
-    dt = offset.dtype
-    ky = (torch.arange(kh, device=input.device, dtype=dt) * dh).repeat_interleave(kw)  # (K,)
-    kx = (torch.arange(kw, device=input.device, dtype=dt) * dw).repeat(kh)
-    by = torch.arange(oh, device=input.device, dtype=dt) * sh - ph
-    bx = torch.arange(ow, device=input.device, dtype=dt) * sw - pw
-    py = off[:, :, :, 0] + ky.view(1, 1, K, 1, 1) + by.view(1, 1, 1, oh, 1)
-    px = off[:, :, :, 1] + kx.view(1, 1, K, 1, 1) + bx.view(1, 1, 1, 1, ow)
-
-    x = input.reshape(B * G, C // G, H, W)
-    # align_corners=True maps pixel p to -1 + 2p/(size-1); a 1-pixel axis gets a zero pixel
-    # beside it, which is what the zero padding reads there anyway.
-    if H == 1:
-        x, H = F.pad(x, (0, 0, 0, 1)), 2
-    if W == 1:
-        x, W = F.pad(x, (0, 1)), 2
-    grid = torch.stack((px * (2.0 / (W - 1)) - 1.0, py * (2.0 / (H - 1)) - 1.0), dim=-1)
-    grid = grid.reshape(B * G, K * oh, ow, 2).to(input.dtype)
-    cols = F.grid_sample(x, grid, mode="bilinear", padding_mode="zeros", align_corners=True)
-    cols = cols.reshape(B, G, C // G, K, oh * ow)
-    if mask is not None:
-        cols = cols * mask.reshape(B, G, 1, K, oh * ow).to(cols.dtype)
-    return _contract(cols.reshape(B, C * K, oh * ow), weight, bias, B, C, K, groups, cg, oh, ow)
-
-
-def deform_conv2d_loop(input, offset, weight, bias=None, stride=1, padding=0, dilation=1, mask=None):
-    """A slow, obvious per-pixel, per-tap loop (float64 inside): the tests' reference."""
-    sh, sw = _pair(stride)
-    ph, pw = _pair(padding)
-    dh, dw = _pair(dilation)
-    B, C, H, W = input.shape
-    cout, cg, kh, kw = weight.shape
-    groups = C // cg
-    K = kh * kw
-    oh, ow = _out_size(H, kh, sh, ph, dh), _out_size(W, kw, sw, pw, dw)
-    G = offset.shape[1] // (2 * K)
-    x = input.double()
-    out = torch.zeros(B, cout, oh, ow, dtype=torch.float64)
-
-    def pixel(b, c, yy, xx):
-        return x[b, c, yy, xx] if 0 <= yy < H and 0 <= xx < W else 0.0
-
-    def sample(b, c, y, xq):
-        if y <= -1 or y >= H or xq <= -1 or xq >= W:
-            return 0.0
-        y0, x0 = math.floor(y), math.floor(xq)
-        ly, lx = y - y0, xq - x0
-        return ((1 - ly) * (1 - lx) * pixel(b, c, y0, x0) + (1 - ly) * lx * pixel(b, c, y0, x0 + 1)
-                + ly * (1 - lx) * pixel(b, c, y0 + 1, x0) + ly * lx * pixel(b, c, y0 + 1, x0 + 1))
-
-    for b in range(B):
-        for o in range(cout):
-            grp = o // (cout // groups)
-            for oy in range(oh):
-                for ox in range(ow):
-                    acc = 0.0 if bias is None else float(bias[o])
-                    for ci in range(cg):
-                        c = grp * cg + ci
-                        g = c // (C // G)
-                        for i in range(kh):
-                            for j in range(kw):
-                                k = i * kw + j
-                                y = oy * sh - ph + i * dh + float(offset[b, 2 * (g * K + k), oy, ox])
-                                xq = ox * sw - pw + j * dw + float(offset[b, 2 * (g * K + k) + 1, oy, ox])
-                                m = 1.0 if mask is None else float(mask[b, g * K + k, oy, ox])
-                                acc += float(weight[o, ci, i, j]) * m * sample(b, c, y, xq)
-                    out[b, o, oy, ox] = acc
-    return out.to(input.dtype)
-
-
 class ModulatedDeformConv2d(nn.Module):
     """DCNv2 with its offsets and masks predicted from a guide feature (EDVR's DCNv2Pack).
 
     ``forward(x, guide)``: a 3×3 conv of ``guide`` gives, per deformable group and kernel
     tap, an offset (Δy, Δx) and a mask logit; it starts at zero (offsets 0, masks ½), so the
-    layer starts as a plain convolution.
+    layer starts as a plain convolution. ``max_offset`` ``m`` > 0 bounds the offsets smoothly,
+    ``m·tanh(Δ / m)`` (BasicVSR++'s ``max_residue_magnitude``): alignment cannot wander off
+    to sample pixels tens of pixels away, as an unbounded DCN can late in training.
     """
 
     def __init__(self, in_ch: int, out_ch: int, kernel_size: int = 3, stride: int = 1, padding: int = 1,
-                 dilation: int = 1, deformable_groups: int = 8, guide_ch: int | None = None):
+                 dilation: int = 1, deformable_groups: int = 8, guide_ch: int | None = None, max_offset: float = 0.0):
         super().__init__()
         if in_ch % deformable_groups:
             raise ValueError(f"{deformable_groups} deformable groups do not divide {in_ch} channels")
         self.stride, self.padding, self.dilation = stride, padding, dilation
-        self.groups = deformable_groups
+        self.groups, self.max_offset = deformable_groups, float(max_offset)
         self.weight = nn.Parameter(torch.empty(out_ch, in_ch, kernel_size, kernel_size))
         self.bias = nn.Parameter(torch.zeros(out_ch))
         nn.init.uniform_(self.weight, -1 / math.sqrt(in_ch * kernel_size ** 2), 1 / math.sqrt(in_ch * kernel_size ** 2))
@@ -395,6 +318,9 @@ class ModulatedDeformConv2d(nn.Module):
         if _raw_ok(x, guide, self.weight, self.bias):  # inference on the native kernel, which reads any layout:
             # the offset conv channels-last, its fast layout in oneDNN (~1.3x at 8 -> 54 channels)
             o = self.conv_offset(guide.contiguous(memory_format=torch.channels_last))
+            if self.max_offset:  # in place on the Δ channels (no autograd here)
+                d = o[:, :2 * self.groups * self.weight.shape[2] * self.weight.shape[3]]
+                d.copy_(torch.tanh(d / self.max_offset) * self.max_offset)
             y = deform_conv2d_native_raw(x, o, self.weight, self.bias, self.stride, self.padding, self.dilation)
             # in x's layout, as a convolution's: the convolutions after it run ~1.5x faster channels-last
             cl = x.is_contiguous(memory_format=torch.channels_last) and not x.is_contiguous()
@@ -403,6 +329,8 @@ class ModulatedDeformConv2d(nn.Module):
         n = self.groups * self.weight.shape[2] * self.weight.shape[3]
         offset, mask = o.split([2 * n, n], dim=1)  # split, not slices: see deform_conv2d_torch
         mask = torch.sigmoid(mask)
+        if self.max_offset:
+            offset = torch.tanh(offset / self.max_offset) * self.max_offset
         return deform_conv2d(x, offset, self.weight, self.bias, self.stride, self.padding, self.dilation, mask)
 
 

@@ -54,7 +54,10 @@ def alignment_offsets(model: torch.nn.Module, window: torch.Tensor) -> dict[str,
         def hook(_module, _inputs, raw):
             raw = raw.float()
             s = sums.setdefault(names[dcn], [0.0, 0.0, 0])
-            s[0] += raw[:, :2 * n].abs().mean().item()
+            off = raw[:, :2 * n]
+            if dcn.max_offset:  # what the layer samples with (ModulatedDeformConv2d.max_offset)
+                off = torch.tanh(off / dcn.max_offset) * dcn.max_offset
+            s[0] += off.abs().mean().item()
             s[1] += (torch.sigmoid(raw[:, 2 * n:]) > OPEN_MASK).float().mean().item()
             s[2] += 1
         return hook

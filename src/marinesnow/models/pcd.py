@@ -58,18 +58,18 @@ class PCDAlignment(nn.Module):
 
     LEVELS = 3
 
-    def __init__(self, nf: int, groups: int):
+    def __init__(self, nf: int, groups: int, max_offset: float = 0.0):
         super().__init__()
         self.offset_conv1 = nn.ModuleList([nn.Conv2d(2 * nf, nf, 3, 1, 1) for _ in range(self.LEVELS)])
         self.offset_conv2 = nn.ModuleList([nn.Conv2d(nf if i == self.LEVELS - 1 else 2 * nf, nf, 3, 1, 1)
                                            for i in range(self.LEVELS)])
         self.offset_conv3 = nn.ModuleList([nn.Conv2d(nf, nf, 3, 1, 1) for _ in range(self.LEVELS - 1)])
-        self.dcn = nn.ModuleList([ModulatedDeformConv2d(nf, nf, 3, 1, 1, deformable_groups=groups)
+        self.dcn = nn.ModuleList([ModulatedDeformConv2d(nf, nf, 3, 1, 1, deformable_groups=groups, max_offset=max_offset)
                                   for _ in range(self.LEVELS)])
         self.feat_conv = nn.ModuleList([nn.Conv2d(2 * nf, nf, 3, 1, 1) for _ in range(self.LEVELS - 1)])
         self.cas_offset_conv1 = nn.Conv2d(2 * nf, nf, 3, 1, 1)
         self.cas_offset_conv2 = nn.Conv2d(nf, nf, 3, 1, 1)
-        self.cas_dcn = ModulatedDeformConv2d(nf, nf, 3, 1, 1, deformable_groups=groups)
+        self.cas_dcn = ModulatedDeformConv2d(nf, nf, 3, 1, 1, deformable_groups=groups, max_offset=max_offset)
 
     @staticmethod
     def _up(x: torch.Tensor) -> torch.Tensor:
@@ -136,11 +136,11 @@ class AlignmentFrontEnd(nn.Module):
     """
 
     def __init__(self, frames: int, in_ch: int = 3, nf: int = 16, groups: int = 8, extract_blocks: int = 5,
-                 reconstruct_blocks: int = 10):
+                 reconstruct_blocks: int = 10, max_offset: float = 0.0):
         super().__init__()
         self.frames, self.centre = frames, frames // 2
         self.pyramid = FeaturePyramid(in_ch, nf, extract_blocks)
-        self.pcd = PCDAlignment(nf, groups)
+        self.pcd = PCDAlignment(nf, groups, max_offset)
         self.fusion = nn.Conv2d(frames * nf, nf, 1)
         self.reconstruction = nn.Sequential(*[ResidualBlockNoBN(nf) for _ in range(reconstruct_blocks)])
         self.conv_last = nn.Conv2d(nf, in_ch, 3, 1, 1)

@@ -36,6 +36,9 @@ class ModelConfig:
     model is sure, ``g' = clamp((g − floor) / (1 − floor), 0, 1)``: below the floor the input
     passes through exactly (a gate that leaks a few per cent everywhere, or opens halfway on a
     bright texture, is the harm that remains once the restoration is the identity off the snow).
+    ``offset_bound``: when > 0, every alignment DCN's offsets are bounded smoothly to this many
+    pixels of its level (``b·tanh(Δ / b)``, BasicVSR++'s bound of 10): an unbounded DCN can
+    diverge in training (:mod:`marinesnow.models.diagnostics`); 0 (older files) leaves them free.
     """
 
     frames: int = 5
@@ -59,6 +62,7 @@ class ModelConfig:
     snow_cues: bool = False  # model files from before the key have none
     darken_only: bool = False  # likewise
     alpha_floor: float = 0.0
+    offset_bound: float = 0.0  # model files from before the key: unbounded
 
     def __post_init__(self):
         object.__setattr__(self, "depths", tuple(int(d) for d in self.depths))
@@ -81,6 +85,8 @@ class ModelConfig:
             problems.append(f"alpha_floor must be in [0, 1), got {self.alpha_floor}")
         elif self.alpha_floor and self.head != "gated":
             problems.append("alpha_floor needs the gated head")
+        if not self.offset_bound >= 0.0:
+            problems.append(f"offset_bound must be >= 0 (0: unbounded), got {self.offset_bound}")
         if self.num_feat % self.deformable_groups:
             problems.append(f"deformable_groups {self.deformable_groups} must divide num_feat {self.num_feat}")
         if problems:

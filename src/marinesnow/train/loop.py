@@ -31,7 +31,7 @@ import os
 import random
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -189,11 +189,15 @@ def _load_init(model: BVIMamba, path: Path) -> None:
     from ..models.checkpoint import load_model  # noqa: PLC0415
 
     init = load_model(path)
-    if init.config != model.config:
+    # the offset bound changes no weight's shape: a run may bound (or free) the alignment of
+    # weights trained without (with) it, which is how a diverged DCN is reined in
+    if replace(init.config, offset_bound=model.config.offset_bound) != model.config:
         raise UserError(path, f"holds a {init.config} model, not the configured {model.config}; "
                               "set train.preset/model to match or drop train.init")
     model.load_state_dict(init.state_dict())
     log.info("starting from %s", path)
+    if init.config.offset_bound != model.config.offset_bound:
+        log.info("alignment offsets bounded to %g px (the init's: %g)", model.config.offset_bound, init.config.offset_bound)
 
 
 def _step(run: _Run, frames, clean, value_range, loss_cfg: dict) -> torch.Tensor:
