@@ -137,9 +137,10 @@ def test_init_may_bound_the_offsets_of_unbounded_weights_and_nothing_else(tmp_pa
     assert b.config.offset_bound == 10.0 and a.config.offset_bound == 0.0
     wa, wb = a.state_dict(), b.state_dict()
     assert max((wa[k] - wb[k]).abs().max().item() for k in wa) < 1e-6  # started from those weights
-    with pytest.raises(UserError, match="holds a"):
-        train(SnowPairs(4), None, tmp_path / "c", config(steps=1, init=str(init), model={**MICRO, "num_feat": 16}),
-              progress=False)
+    for i, model in enumerate([{**MICRO, "num_feat": 16}, MICRO]):  # another shape; the bound dropped
+        with pytest.raises(UserError, match="holds a"):
+            train(SnowPairs(4), None, tmp_path / f"c{i}", config(steps=1, init=str(tmp_path / "b" / "model.pt")
+                                                                  if i else str(init), model=model), progress=False)
 
 
 def test_auto_resume_ignores_another_runs_checkpoints(tmp_path):

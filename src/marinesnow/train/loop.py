@@ -189,9 +189,10 @@ def _load_init(model: BVIMamba, path: Path) -> None:
     from ..models.checkpoint import load_model  # noqa: PLC0415
 
     init = load_model(path)
-    # the offset bound changes no weight's shape: a run may bound (or free) the alignment of
-    # weights trained without (with) it, which is how a diverged DCN is reined in
-    if replace(init.config, offset_bound=model.config.offset_bound) != model.config:
+    # the offset bound changes no weight's shape: a run may bound the alignment of weights
+    # trained without it (how a diverged DCN is reined in), never free a bounded one
+    bound = model.config.offset_bound if model.config.offset_bound > 0 else init.config.offset_bound
+    if replace(init.config, offset_bound=bound) != model.config:
         raise UserError(path, f"holds a {init.config} model, not the configured {model.config}; "
                               "set train.preset/model to match or drop train.init")
     model.load_state_dict(init.state_dict())
