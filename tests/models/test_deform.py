@@ -346,6 +346,38 @@ def test_native_raw_kernel_takes_the_sigmoid_of_the_logits_as_torch_does(kernel,
     assert torch.allclose(got, want, rtol=4 * torch.finfo(dtype).eps, atol=1e-37)
 
 
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_native_raw_kernel_bounds_the_offsets_as_torch_tanh_does(kernel, dtype):
+    # a 1x1 kernel of weight 1 over a ramp image I(y, x) = x reads x + Δx exactly (bilinear is
+    # exact on a ramp): the kernel's b·(2·sigmoid(2Δ/b) − 1) must be torch's b·tanh(Δ/b)
+    W, b = 512, 10.0
+    dx = torch.linspace(-80, 80, W, dtype=dtype)
+    raw = torch.stack([torch.zeros(W, dtype=dtype), dx, torch.full((W,), 50.0, dtype=dtype)]).view(1, 3, 1, W)
+    ramp = torch.arange(W, dtype=dtype).view(1, 1, 1, W)
+    with torch.no_grad():
+        got = deform.deform_conv2d_native_raw(ramp, raw, torch.ones(1, 1, 1, 1, dtype=dtype), max_offset=b).view(-1)
+        free = deform.deform_conv2d_native_raw(ramp, raw, torch.ones(1, 1, 1, 1, dtype=dtype)).view(-1)
+    inside = slice(16, W - 16)
+    want = torch.arange(W, dtype=dtype) + b * torch.tanh(dx / b)
+    # a few ulps of the sample positions (up to 512: float32's ulp there is 6e-5), measured 3e-5 / 6e-14
+    tol = 1.5e-4 if dtype == torch.float32 else 1e-12
+    assert (got - want)[inside].abs().max() <= tol
+    assert (free - torch.arange(W, dtype=dtype) - dx)[inside].abs().max() > 50  # unbounded it reads off the ramp's ends
+
+
+@pytest.mark.parametrize("i", range(len(NATIVE_CASES)))
+def test_native_raw_kernel_with_a_bound_equals_the_loop_at_the_bounded_offsets(kernel, i):
+    for dtype, bound in ((torch.float32, 0.7), (torch.float64, 3.0)):
+        x, off, w, b, m, kw = case(700 + i, dtype=dtype, **NATIVE_CASES[i])
+        off = off * 4  # well past the bound
+        raw, mask = raw_of(off, m, torch.Generator().manual_seed(i))
+        want = deform_conv2d_loop(x, bound * torch.tanh(off / bound), w, b, mask=mask, **kw)
+        with torch.no_grad():
+            got = deform.deform_conv2d_native_raw(x, raw.contiguous(memory_format=torch.channels_last), w, b, **kw,
+                                                  max_offset=bound)
+        assert rel(got, want) <= 1e-5, (dtype, bound)
+
+
 def test_native_raw_kernel_threads_give_the_same_bits_and_bad_shapes_are_refused(kernel):
     x, off, w, b, mask, kw = case(12, B=2, C=8, G=2, H=9, W=23)
     raw = raw_of(off, mask, torch.Generator().manual_seed(0))[0].contiguous(memory_format=torch.channels_last)

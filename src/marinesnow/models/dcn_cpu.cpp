@@ -15,7 +15,8 @@
 // threads). std::thread, not OpenMP, so it never meets a second OpenMP runtime beside PyTorch's.
 //
 // Inference has a third entry (forward_raw): the forward straight from the offset convolution's
-// raw output in any memory order, with the mask's sigmoid taken here.
+// raw output in any memory order, with the mask's sigmoid taken here (and, given a bound b > 0,
+// the offsets bounded to b·tanh(Δ / b), as ModulatedDeformConv2d.max_offset has them).
 //
 // Plain C ABI, one entry per dtype; every array is contiguous unless its strides are passed.
 
@@ -336,7 +337,7 @@ void sigmoid_inplace(T* v, int64_t n) {
 // pixels of one item: the raw row is first transposed into one contiguous row per channel.
 template <typename T, int CG>
 void forward_raw_cg(const Geometry& g, const T* x, const int64_t* xs, const T* raw, const int64_t* rs, T* cols,
-                    int threads) {
+                    T bound, int threads) {
   const int64_t K = g.K(), P = g.P(), Cg = g.Cg(), n = g.ow, GK = g.G * K, R = 3 * GK;
   const Pad pd{g.C, g.W + 2, g.H + 2};
   const T* xp = padded_copy(g, pd, x, xs, threads);
@@ -349,6 +350,12 @@ void forward_raw_cg(const Geometry& g, const T* x, const int64_t* xs, const T* r
       for (int64_t ox = 0; ox < n; ++ox)
         for (int64_t c = 0; c < R; ++c) rows[c * n + ox] = src[c * rs[1] + ox * rs[3]];
       sigmoid_inplace(rows.data() + 2 * GK * n, GK * n);
+      if (bound > T(0)) {  // b·tanh(Δ / b) = b·(2·sigmoid(2Δ / b) − 1), on the vectorised sigmoid
+        T* d = rows.data();
+        for (int64_t i = 0; i < 2 * GK * n; ++i) d[i] *= T(2) / bound;
+        sigmoid_inplace(d, 2 * GK * n);
+        for (int64_t i = 0; i < 2 * GK * n; ++i) d[i] = bound * (T(2) * d[i] - T(1));
+      }
       for (int64_t grp = 0; grp < g.G; ++grp) {
         const T* img = xp + b * pd.image() + grp * Cg;
         for (int64_t k = 0; k < K; ++k) {
@@ -433,13 +440,14 @@ void forward(const Geometry& g, const T* x, const int64_t* xs, const T* off, con
 }
 
 template <typename T>
-void forward_raw(const Geometry& g, const T* x, const int64_t* xs, const T* raw, const int64_t* rs, T* cols, int threads) {
+void forward_raw(const Geometry& g, const T* x, const int64_t* xs, const T* raw, const int64_t* rs, T* cols, T bound,
+                 int threads) {
   switch (g.Cg()) {
-    case 1: return forward_raw_cg<T, 1>(g, x, xs, raw, rs, cols, threads);
-    case 2: return forward_raw_cg<T, 2>(g, x, xs, raw, rs, cols, threads);
-    case 4: return forward_raw_cg<T, 4>(g, x, xs, raw, rs, cols, threads);
-    case 8: return forward_raw_cg<T, 8>(g, x, xs, raw, rs, cols, threads);
-    default: return forward_raw_cg<T, 0>(g, x, xs, raw, rs, cols, threads);
+    case 1: return forward_raw_cg<T, 1>(g, x, xs, raw, rs, cols, bound, threads);
+    case 2: return forward_raw_cg<T, 2>(g, x, xs, raw, rs, cols, bound, threads);
+    case 4: return forward_raw_cg<T, 4>(g, x, xs, raw, rs, cols, bound, threads);
+    case 8: return forward_raw_cg<T, 8>(g, x, xs, raw, rs, cols, bound, threads);
+    default: return forward_raw_cg<T, 0>(g, x, xs, raw, rs, cols, bound, threads);
   }
 }
 
@@ -466,7 +474,7 @@ extern "C" {
 // dims: B, C, H, W, G, kh, kw, sh, sw, ph, pw, dh, dw, oh, ow; xs: x's four strides in elements
 // (NCHW or channels-last, or any other). offset, mask and cols are contiguous; mask may be
 // null (DCNv1). cols is (B, C·K, P) with row c·K + k.
-int ms_dcn_version() { return 3; }
+int ms_dcn_version() { return 4; }
 
 void ms_dcn_forward_f32(const int64_t* dims, const float* x, const int64_t* xs, const float* off, const float* mask,
                         float* cols, int threads) {
@@ -477,14 +485,14 @@ void ms_dcn_forward_f64(const int64_t* dims, const double* x, const int64_t* xs,
   forward<double>(geometry(dims), x, xs, off, mask, cols, threads);
 }
 // From the offset convolution's raw output (B, 3·G·K, oh, ow), strides rs in elements: Δy, Δx
-// and mask logits as forward_raw_cg reads them; no gradients.
+// and mask logits as forward_raw_cg reads them, the offsets bounded where bound > 0; no gradients.
 void ms_dcn_forward_raw_f32(const int64_t* dims, const float* x, const int64_t* xs, const float* raw,
-                            const int64_t* rs, float* cols, int threads) {
-  forward_raw<float>(geometry(dims), x, xs, raw, rs, cols, threads);
+                            const int64_t* rs, float* cols, double bound, int threads) {
+  forward_raw<float>(geometry(dims), x, xs, raw, rs, cols, float(bound), threads);
 }
 void ms_dcn_forward_raw_f64(const int64_t* dims, const double* x, const int64_t* xs, const double* raw,
-                            const int64_t* rs, double* cols, int threads) {
-  forward_raw<double>(geometry(dims), x, xs, raw, rs, cols, threads);
+                            const int64_t* rs, double* cols, double bound, int threads) {
+  forward_raw<double>(geometry(dims), x, xs, raw, rs, cols, bound, threads);
 }
 // gx (strides gxs) and goff are written in full, gmask too (null without a mask).
 void ms_dcn_backward_f32(const int64_t* dims, const float* x, const int64_t* xs, const float* off, const float* mask,

@@ -154,9 +154,10 @@ def deform_conv2d_native(input, offset, weight, bias=None, stride=1, padding=0, 
     return _contract(cols, weight, bias, B, C, K, groups, cg, oh, ow)
 
 
-def deform_conv2d_native_raw(input, raw, weight, bias=None, stride=1, padding=0, dilation=1):
+def deform_conv2d_native_raw(input, raw, weight, bias=None, stride=1, padding=0, dilation=1, max_offset=0.0):
     """:func:`deform_conv2d_native` without autograd from the offset conv's raw output ``(B, 3·G·K,
-    H_out, W_out)``, any layout: Δy, Δx pairs, then mask logits (the kernel takes their sigmoid)."""
+    H_out, W_out)``, any layout: Δy, Δx pairs, then mask logits (the kernel takes their sigmoid,
+    and bounds the offsets to ``max_offset·tanh(Δ / max_offset)`` where ``max_offset`` > 0)."""
     K = weight.shape[2] * weight.shape[3]
     n = raw.shape[1] // 3
     if raw.shape[1] != 3 * n or n % K:
@@ -168,7 +169,7 @@ def deform_conv2d_native_raw(input, raw, weight, bias=None, stride=1, padding=0,
     cols = _scratch((B, C * K, oh * ow), dt)
     getattr(native.library(), f"ms_dcn_forward_raw_{_NATIVE_DTYPES[dt]}")(
         _i64((B, C, H, W, G, kh, kw, sh, sw, ph, pw, dh, dw, oh, ow)), input.data_ptr(), _i64(input.stride()),
-        raw.data_ptr(), _i64(raw.stride()), cols.data_ptr(), torch.get_num_threads())
+        raw.data_ptr(), _i64(raw.stride()), cols.data_ptr(), float(max_offset), torch.get_num_threads())
     return _contract(cols, weight, bias, B, C, K, groups, cg, oh, ow)
 
 
@@ -318,10 +319,8 @@ class ModulatedDeformConv2d(nn.Module):
         if _raw_ok(x, guide, self.weight, self.bias):  # inference on the native kernel, which reads any layout:
             # the offset conv channels-last, its fast layout in oneDNN (~1.3x at 8 -> 54 channels)
             o = self.conv_offset(guide.contiguous(memory_format=torch.channels_last))
-            if self.max_offset:  # in place on the Δ channels (no autograd here)
-                d = o[:, :2 * self.groups * self.weight.shape[2] * self.weight.shape[3]]
-                d.copy_(torch.tanh(d / self.max_offset) * self.max_offset)
-            y = deform_conv2d_native_raw(x, o, self.weight, self.bias, self.stride, self.padding, self.dilation)
+            y = deform_conv2d_native_raw(x, o, self.weight, self.bias, self.stride, self.padding, self.dilation,
+                                         self.max_offset)  # bounded in the kernel: +~5 ms a call at 640x384, a tanh pass over o 75 ms
             # in x's layout, as a convolution's: the convolutions after it run ~1.5x faster channels-last
             cl = x.is_contiguous(memory_format=torch.channels_last) and not x.is_contiguous()
             return y.contiguous(memory_format=torch.channels_last) if cl else y

@@ -32,7 +32,7 @@ HEADERS = [HERE / "native_parallel.h"]
 # the name's hash tells the two builds apart; the source also checks the CPU before its own AVX2 code.
 FLAGS = ["-O3", "-std=c++17", "-shared", "-fPIC", "-pthread", "-fno-math-errno"]
 AVX2_FLAGS = ["-mavx2", "-mfma"]
-VERSION = {"ms_dcn_version": 3, "ms_scan_version": 2}  # of the sources this module drives
+VERSION = {"ms_dcn_version": 4, "ms_scan_version": 2}  # of the sources this module drives
 
 _problem: str | None = None
 
@@ -102,12 +102,12 @@ def build(directory: Path | None = None) -> Path:
 
 
 def _declare(lib: ctypes.CDLL) -> ctypes.CDLL:
-    p, i64p, i = ctypes.c_void_p, ctypes.POINTER(ctypes.c_int64), ctypes.c_int
+    p, i64p, i, d = ctypes.c_void_p, ctypes.POINTER(ctypes.c_int64), ctypes.c_int, ctypes.c_double
     for dt in ("f32", "f64"):
         f = getattr(lib, f"ms_dcn_forward_{dt}")
         f.argtypes, f.restype = [i64p, p, i64p, p, p, p, i], None
         r = getattr(lib, f"ms_dcn_forward_raw_{dt}")
-        r.argtypes, r.restype = [i64p, p, i64p, p, i64p, p, i], None
+        r.argtypes, r.restype = [i64p, p, i64p, p, i64p, p, d, i], None
         b = getattr(lib, f"ms_dcn_backward_{dt}")
         b.argtypes, b.restype = [i64p, p, i64p, p, p, p, p, i64p, p, p, i], None
     f = lib.ms_scan_forward_f32
