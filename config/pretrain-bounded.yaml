@@ -9,7 +9,7 @@
 # Run 2026-12-24 (both stages on 2 threads: stage 1 56 min, this stage 16.4 min). NOT shipped:
 # - Alignment sane throughout: mean |offset| on a real SUBVO frame x5 stayed at 0.6 px at full
 #   resolution (0.1 / 0.4 / 0.8 px at 1/4, 1/2, cascade) in stage 1 (steps 200..3200) and in
-#   every checkpoint of this stage; the bound never bit. The shipped weights: 63.8 px.
+#   every checkpoint of this stage, far under the bound. The shipped weights: 63.8 px.
 #   Stage 1 did not diverge either (0.6 px at its last step), so the shipped weights' divergence
 #   came with their own stage 2 from their own stage 1 (itself not reproduced here: this
 #   stage 1's validation was 36.32 dB at step 3200, the shipped chain's 36.11).
