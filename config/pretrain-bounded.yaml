@@ -21,8 +21,9 @@
 #   0.01 % bar (shipped 0.0043 %). Later averages gain more and harm more (600-1000: +3.21 dB,
 #   0.109 %; step 1000 alone +3.31, 0.154 %); alpha_floor 0.6 / 0.7 at inference: 0.033 / 0.025 %.
 #   The recipe's own 18 items: +0.98 dB mean, -0.78 dB worst on light snow (shipped -0.07).
-# What next: the gain is real; the snow-free false positives need more hard negatives (snow.free
-# over 0.25) or a stronger identity term in this stage, then this file again.
+# What next: the gain is real. More hard negatives (snow.free 0.4) and a 3x identity term were
+# tried next (config/pretrain-bounded-id3.yaml): 0.041 %, still over; with alpha_floor 0.9 at
+# inference that model passes every out-of-domain bar (its header has the figures).
 dataset:
   augment:
     colour:

@@ -1,0 +1,119 @@
+# config/pretrain-bounded.yaml with twice its hard negatives and three times the identity term:
+# dataset.augment.snow.free 0.4 (0.25 there) and train.loss.identity 3.0 (1.0), from the same
+# stage 1 (results/pretrain/model_last.pt). Run 2026-12-24, NOT shipped:
+#   PYTHONPATH=src python -m marinesnow.train.pretrain --config config/pretrain.yaml --out results/pretrain
+#   PYTHONPATH=src python -m marinesnow.train.pretrain --config config/pretrain-bounded-id3.yaml --out results/pretrain-bounded-id3
+# 1000 steps, ~17 min on 2 threads; validation PSNR of the checkpoint average 36.56 dB (shipped 36.47).
+# Alignment stays sane: mean |offset| on a real SUBVO frame x5 is 0.6 px at full resolution
+# (0.1 / 0.4 / 0.8 px at 1/4, 1/2, cascade) in the average and at step 1000.
+# tests/metrics/test_ood.py's sets (full-strength snow: mean / worst gain, colour shift; a quarter
+# of the snow: mean gain; snow-free windows: worst share of a frame changed, bar 0.01 %):
+#   this file, average of steps 200-1000          +2.69 / +1.06 dB, 0.10 | +0.17 | 0.041 %  x
+#   the same, average of 600-1000                 +3.02 / +1.25 dB, 0.14 | +0.24 | 0.104 %  x
+#   free 0.4 alone (identity 1), average 200-1000 +2.79 / +1.10 dB, 0.11 | +0.19 | 0.048 %  x
+#   config/pretrain-bounded.yaml (free 0.25)      +2.95 / +1.18 dB, 0.11 | +0.23 | 0.057 %  x
+#   this file's average with model.alpha_floor raised at inference (no retraining):
+#     floor 0.80                                  +2.36 / +0.77 dB, 0.04 | +0.06 | 0.014 %  x
+#     floor 0.85                                  +2.26 / +0.69 dB, 0.03 | +0.04 | 0.0104 % x
+#     floor 0.90                                  +2.12 / +0.62 dB, 0.02 | +0.02 | 0.0069 % passes every bar
+#   the shipped weights (resources/weights/tiny.pt, floor 0.5, 63.8 px diverged alignment):
+#                                                 +2.14 / +0.64 dB, 0.08 | +0.06 | 0.0043 %
+# Reading: more hard negatives and a stronger identity term move the snow-free harm little
+# (0.057 -> 0.041 %) and cost gain; the floor moves both along one curve, and at 0.9 this model
+# passes the out-of-domain bars at about the shipped weights' figures, with sane alignment.
+# Shipping it needs the floor in the shipped model's config (pretrain --ship writes train.model
+# as trained, floor 0.5; training at 0.9 would starve the gate's gradient below it) and a demo
+# measurement (the demo's train.model must then match: offset_bound 10, alpha_floor 0.9).
+# A veto on the temporal cue (change only where the centre is brighter than every neighbour's
+# 5x5 or 9x9 dilation by 8 / 4 levels) kept snow-free frames at 0.0004 % but left +0.02-0.05 dB of
+# the +2.95: the out-of-domain snow (real hover masks) mostly stays put between frames.
+dataset:
+  augment:
+    colour:
+      enabled: true
+    crop: 96
+    hflip: true
+    snow:
+      gain:
+      - 0.25
+      - 3.0
+      layers: 3
+      free: 0.4
+      overlay: 0.5
+    vflip: true
+pretrain:
+  average_from: 200
+  length: 24
+  masks:
+  - results/masks/hover_a/masks.npy
+  seed: 7
+  sequences: 96
+  train_sources:
+  - name: survey_a
+    store: results/store/clean/survey_a.npy
+  - name: survey_b
+    store: results/store/clean/survey_b.npy
+  - frames:
+    - 0
+    - 180
+    images: ../shared/data/subvo/images
+    name: subvo
+    size:
+    - 640
+    - 360
+  val_per_source: 3
+  val_sources:
+  - frames:
+    - 180
+    - 220
+    images: ../shared/data/subvo/images
+    name: subvo_heldout
+    size:
+    - 640
+    - 360
+  - frames:
+    - 180
+    - 220
+    images: ../shared/data/subvo/images
+    name: subvo_blue
+    palette: blue_water
+    size:
+    - 640
+    - 360
+  - name: render_blue
+    palette: blue_water
+    store: results/store/clean/survey_c.npy
+  - name: render_green
+    palette: green_coastal
+    store: results/store/clean/survey_c.npy
+  - name: render_reef
+    palette: warm_reef
+    store: results/store/clean/survey_c.npy
+  - name: render_shallow
+    palette: bright_shallow
+    store: results/store/clean/survey_c.npy
+seed: 2024
+train:
+  batch_size: 4
+  checkpoint_every: 200
+  epochs: null
+  init: results/pretrain/model_last.pt
+  keep_checkpoints: 0
+  loss:
+    alpha: 1.0
+    alpha_pos_weight: 3
+    alpha_threshold: 24
+    kind: harmless
+    restore: 1.0
+    restore_on: both
+    identity: 3.0
+  lr: 0.0001
+  model:
+    alpha_floor: 0.5
+    darken_only: true
+    snow_cues: true
+    offset_bound: 10.0
+  preset: tiny
+  steps: 1000
+  threads: 2
+  val_every: 200
