@@ -109,7 +109,7 @@ WEIGHTS = {"shipped": ("tiny", WEIGHTS_DIR)}
 
 
 def _held_out_sources():
-    from marinesnow.train.pretrain import load_image_folder
+    from marinesnow.dataset.store import load_image_folder
 
     held_out = load_image_folder(SUBVO / "images", 180, 220, (640, 360))  # frames the recipe never trains on
     return {"subvo": held_out, **{f"subvo_{k}": repalette(held_out, p) for k, p in PALETTES.items()}}

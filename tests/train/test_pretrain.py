@@ -213,6 +213,31 @@ def test_average_from_makes_the_model_the_mean_of_the_runs_checkpoints(tmp_path)
         pretrain.run(tmp_path / "recipe2.yaml", tmp_path / "out2", root=tmp_path)
 
 
+def test_alpha_floor_ships_the_trained_weights_with_a_higher_gate_floor(tmp_path):
+    import copy
+
+    import torch
+
+    from marinesnow.models.checkpoint import checkpoints, load_model
+
+    _sources(tmp_path)
+    recipe = copy.deepcopy(RECIPE)
+    recipe["pretrain"]["alpha_floor"] = 0.9
+    (tmp_path / "recipe.yaml").write_text(yaml.safe_dump(recipe))
+    info = pretrain.run(tmp_path / "recipe.yaml", tmp_path / "out", root=tmp_path)
+    got = load_model(tmp_path / "out" / "model.pt")
+    assert got.config.alpha_floor == 0.9 and info["model_config"]["alpha_floor"] == 0.9
+    assert info["train_config"]["model"].get("alpha_floor", 0.0) != 0.9  # trained at its own floor
+    last = load_model(dict(checkpoints(tmp_path / "out" / "checkpoints"))[4])
+    assert last.config.alpha_floor != 0.9
+    assert all(torch.equal(v, last.state_dict()[k]) for k, v in got.state_dict().items())  # no weight moved
+    recipe["pretrain"]["alpha_floor"] = 1.5
+    (tmp_path / "bad.yaml").write_text(yaml.safe_dump(recipe))
+    with pytest.raises(UserError, match=r"bad\.yaml: pretrain\.alpha_floor must be in \[0, 1\)"):
+        pretrain.run(tmp_path / "bad.yaml", tmp_path / "bad", root=tmp_path)
+    assert not (tmp_path / "bad").exists()  # refused before training
+
+
 def test_the_json_scores_light_snow_on_the_same_windows(trained):
     _, info, _ = trained
     full, light = info["out_of_domain_items"], info["out_of_domain_light_snow_items"]

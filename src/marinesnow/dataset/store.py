@@ -67,3 +67,20 @@ def open_store(path: str | os.PathLike, dtype=None) -> np.ndarray:
     if dtype is not None and arr.dtype != np.dtype(dtype):
         raise UserError(path, f"holds {arr.dtype}, expected {np.dtype(dtype)}")
     return arr
+
+
+def load_image_folder(folder: str | Path, start: int, stop: int, size: tuple[int, int]) -> np.ndarray:
+    """Frames ``[start, stop)`` of an image folder (sorted by name), resized to ``size`` (w, h):
+    ``(N, h, w, 3)`` uint8 RGB."""
+    import cv2  # noqa: PLC0415
+
+    files = sorted(p for p in Path(folder).iterdir() if p.suffix.lower() in (".jpg", ".jpeg", ".png"))[start:stop]
+    if not files:
+        raise UserError(folder, f"has no images in [{start}, {stop})")
+    out = np.empty((len(files), size[1], size[0], 3), np.uint8)
+    for k, f in enumerate(files):
+        im = cv2.imread(str(f), cv2.IMREAD_COLOR)
+        if im is None:
+            raise UserError(f, "is not a readable image")
+        out[k] = cv2.resize(im, size, interpolation=cv2.INTER_AREA)[:, :, ::-1]
+    return out

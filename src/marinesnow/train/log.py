@@ -57,3 +57,8 @@ def read_log(path: str | os.PathLike) -> list[dict]:
         return [{k: (float(v) if v not in ("", None) else None) for k, v in r.items()} for r in csv.DictReader(f)]
 
 
+def validation_log(path: str | Path) -> list[dict]:
+    """The validation rows of a training ``log.csv``: ``[{step, val_psnr, input_psnr}]``."""
+    with open(path, newline="") as fh:
+        return [{"step": int(r["step"]), "val_psnr": float(r["val_psnr"]), "input_psnr": float(r["input_psnr"])}
+                for r in csv.DictReader(fh) if r.get("val_psnr")]

@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import copy
 import csv
+import dataclasses
 import hashlib
 import json
 import shutil
@@ -28,7 +29,7 @@ import yaml
 from ..dataset.compose import ClipMeta, plan_sequence
 from ..dataset.manifest import manifest_tables
 from ..dataset.pairs import PairDataset
-from ..dataset.store import open_store
+from ..dataset.store import load_image_folder, open_store
 from ..errors import UserError
 from ..metrics.ood import (
     PALETTES,
@@ -41,29 +42,14 @@ from ..metrics.ood import (
     summarize,
     summarize_change,
 )
+from ..models.bvimamba import build_model
 from ..models.checkpoint import average_models, checkpoints, load_model, model_meta, save_model
 from ..models.presets import model_config
 from ..models.weights import WEIGHTS_DIR, sha256_of, shipped_weights
 from ..outputs import write_json
 from .config import TrainConfig
+from .log import validation_log
 from .loop import train
-
-
-def load_image_folder(folder: str | Path, start: int, stop: int, size: tuple[int, int]) -> np.ndarray:
-    """Frames ``[start, stop)`` of an image folder (sorted by name), resized to ``size`` (w, h):
-    ``(N, h, w, 3)`` uint8 RGB."""
-    import cv2  # noqa: PLC0415
-
-    files = sorted(p for p in Path(folder).iterdir() if p.suffix.lower() in (".jpg", ".jpeg", ".png"))[start:stop]
-    if not files:
-        raise UserError(folder, f"has no images in [{start}, {stop})")
-    out = np.empty((len(files), size[1], size[0], 3), np.uint8)
-    for k, f in enumerate(files):
-        im = cv2.imread(str(f), cv2.IMREAD_COLOR)
-        if im is None:
-            raise UserError(f, "is not a readable image")
-        out[k] = cv2.resize(im, size, interpolation=cv2.INTER_AREA)[:, :, ::-1]
-    return out
 
 
 def _sources(spec: list[dict], root: Path) -> dict[str, np.ndarray]:
@@ -204,14 +190,16 @@ def run(config: str | Path, out: str | Path, ship: bool = False, root: str | Pat
     root, out = Path(root), Path(out)
     doc = yaml.safe_load(Path(config).read_text())
     cfg = TrainConfig.from_config(doc, where=str(config))
+    floor = _ship_floor(doc, cfg, config)
     train_ds, val, manifest_hash, data_hash = _datasets(doc, root, cfg)
     summary = train(train_ds, ItemDataset(val), out, cfg, value_range=(0.0, 1.0), resume="auto",
                     data_id=manifest_hash)
     averaged = _average(doc, out, cfg, summary["steps"])
-    scores = out_of_domain_scores(load_model(out / "model.pt"), doc, root, val)
+    shipped_model = _set_floor(out, floor)
+    scores = out_of_domain_scores(shipped_model, doc, root, val)
     command = f"PYTHONPATH=src python -m marinesnow.train.pretrain --config {config} --out {out}" + \
         (" --ship" if ship else "")
-    info = {"preset": cfg.preset, "model_config": summary["model_config"], "train_config": cfg.to_dict(),
+    info = {"preset": cfg.preset, "model_config": shipped_model.config.to_dict(), "train_config": cfg.to_dict(),
             "recipe": doc, "manifest_sha256": manifest_hash, "data_sha256": data_hash, "steps": summary["steps"],
             "train_seconds": summary["train_seconds"], "device": summary["device"],
             "validation": {k: summary.get(k) for k in ("val_psnr", "val_ssim", "input_psnr", "input_ssim")},
@@ -262,11 +250,26 @@ def _average(doc: dict, out: Path, cfg: TrainConfig, steps: int) -> list[int]:
     return want
 
 
-def validation_log(path: str | Path) -> list[dict]:
-    """The validation rows of a training ``log.csv``: ``[{step, val_psnr, input_psnr}]``."""
-    with open(path, newline="") as fh:
-        return [{"step": int(r["step"]), "val_psnr": float(r["val_psnr"]), "input_psnr": float(r["input_psnr"])}
-                for r in csv.DictReader(fh) if r.get("val_psnr")]
+def _ship_floor(doc: dict, cfg: TrainConfig, where) -> float | None:
+    """``pretrain.alpha_floor``: the gate floor ``model.pt`` ships with, checked before training.
+    An inference knob on the trained weights (no weight changes), for the last stage: training at
+    a high floor starves the alpha of gradient below it."""
+    floor = doc["pretrain"].get("alpha_floor")
+    if floor is not None and not (type(floor) in (int, float) and 0 <= floor < 1
+                                  and model_config(cfg.preset, cfg.model).head == "gated"):
+        raise UserError(where, f"pretrain.alpha_floor must be in [0, 1) on a gated model, got {floor!r}")
+    return floor
+
+
+def _set_floor(out: Path, floor: float | None) -> torch.nn.Module:
+    """``model.pt`` as it ships (eval mode), its gate's floor set to ``floor`` first when given."""
+    model = load_model(out / "model.pt")
+    if floor is None:
+        return model.eval()
+    floored = build_model(dataclasses.replace(model.config, alpha_floor=float(floor)))
+    floored.load_state_dict(model.state_dict())
+    save_model(floored, out / "model.pt", meta={**model_meta(out / "model.pt"), "alpha_floor": float(floor)})
+    return floored.eval()
 
 
 def _check_same_data(meta_path: Path, shipped: dict, data_hash: str, val: list, by_log: bool) -> None:
