@@ -213,6 +213,17 @@ def test_average_from_makes_the_model_the_mean_of_the_runs_checkpoints(tmp_path)
         pretrain.run(tmp_path / "recipe2.yaml", tmp_path / "out2", root=tmp_path)
 
 
+def test_a_finished_run_runs_again_to_the_same_json(tmp_path):
+    """Re-running a finished recipe (e.g. to ship it) trains nothing and reports the log's validation."""
+    _sources(tmp_path)
+    (tmp_path / "recipe.yaml").write_text(yaml.safe_dump(RECIPE))
+    first = pretrain.run(tmp_path / "recipe.yaml", tmp_path / "out", root=tmp_path)
+    again = pretrain.run(tmp_path / "recipe.yaml", tmp_path / "out", root=tmp_path)
+    assert again["steps"] == first["steps"] == 4 and again["validation_log"] == first["validation_log"]
+    assert again["validation"]["val_psnr"] == pytest.approx(first["validation"]["val_psnr"], abs=1e-4)  # the log rounds
+    assert again["out_of_domain"] == pytest.approx(first["out_of_domain"])
+
+
 def test_alpha_floor_ships_the_trained_weights_with_a_higher_gate_floor(tmp_path):
     import copy
 

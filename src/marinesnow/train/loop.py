@@ -360,7 +360,7 @@ def _finish(run: _Run, cfg: TrainConfig, out: Path, per_epoch: int, n: int, para
         "processes": run.world, "train_seconds": elapsed,
         "median_samples_per_s": float(np.median(rates)) if rates else None, **last_val,
     }
-    if last_val:
+    if "val_psnr" in last_val:  # (a run resumed at its last step validates nothing)
         summary["psnr_gain_db"] = last_val["val_psnr"] - last_val["input_psnr"]
     if run.rank == 0:
         save_model(run.model, out / "model.pt",
