@@ -116,9 +116,9 @@ dataset:
     train: {sequences: 24, length: 40}
     test: {sequences: 2, length: 40}
   holdout: {clean: [survey_c], masks: []}
-  # hard negatives as the shipped weights' second stage saw them (config/pretrain-hardneg.yaml):
-  # a quarter of the items with no snow, half with a burnt-in overlay, so the fine-tune keeps
-  # leaving snow-free pixels and on-screen text alone
+  # hard negatives, like the shipped weights' second stage (config/pretrain-bounded-id3.yaml, 0.4
+  # free there): a quarter of the items with no snow, half with a burnt-in overlay, so the
+  # fine-tune keeps leaving snow-free pixels and on-screen text alone
   augment: {crop: 128, hflip: true, vflip: false, snow: {free: 0.25, overlay: 0.5}}
   test_crop: null
 
@@ -133,8 +133,9 @@ train:
   batch_size: 2
   lr: 0.0001                 # a fine-tune: the shipped weights' own stage-2 rate
   # the shipped weights' model (init: shipped needs the same): fixed snow cues for the alpha, a
-  # gate that may only darken (snow is added light) and acts only where its alpha is over 0.5
-  model: {snow_cues: true, darken_only: true, alpha_floor: 0.5}
+  # gate that may only darken (snow is added light) and acts only where its alpha is over 0.9,
+  # alignment offsets bounded to 10 px (config/pretrain-bounded-id3.yaml)
+  model: {snow_cues: true, darken_only: true, alpha_floor: 0.9, offset_bound: 10.0}
   loss: {kind: harmless, alpha_pos_weight: 3}   # L1 plus identity off the snow (train.loss)
   val_every: 100
   val_items: 16              # intermediate validations on 16 test pairs; the last one on all

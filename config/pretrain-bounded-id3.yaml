@@ -1,8 +1,9 @@
 # config/pretrain-bounded.yaml with twice its hard negatives and three times the identity term:
 # dataset.augment.snow.free 0.4 (0.25 there) and train.loss.identity 3.0 (1.0), from the same
-# stage 1 (results/pretrain/model_last.pt). Run 2026-12-24, NOT shipped:
+# stage 1 (results/pretrain/model_last.pt), shipped (2026-12-24) as resources/weights/tiny.pt with
+# its gate floor raised to 0.9 after training (pretrain.alpha_floor):
 #   PYTHONPATH=src python -m marinesnow.train.pretrain --config config/pretrain.yaml --out results/pretrain
-#   PYTHONPATH=src python -m marinesnow.train.pretrain --config config/pretrain-bounded-id3.yaml --out results/pretrain-bounded-id3
+#   PYTHONPATH=src python -m marinesnow.train.pretrain --config config/pretrain-bounded-id3.yaml --out results/pretrain-bounded-id3 --ship
 # 1000 steps, ~17 min on 2 threads; validation PSNR of the checkpoint average 36.56 dB (shipped 36.47).
 # Alignment stays sane: mean |offset| on a real SUBVO frame x5 is 0.6 px at full resolution
 # (0.1 / 0.4 / 0.8 px at 1/4, 1/2, cascade) in the average and at step 1000.
@@ -21,9 +22,14 @@
 # Reading: more hard negatives and a stronger identity term move the snow-free harm little
 # (0.057 -> 0.041 %) and cost gain; the floor moves both along one curve, and at 0.9 this model
 # passes the out-of-domain bars at about the shipped weights' figures, with sane alignment.
-# Shipping it needs the floor in the shipped model's config (pretrain --ship writes train.model
-# as trained, floor 0.5; training at 0.9 would starve the gate's gradient below it) and a demo
-# measurement (the demo's train.model must then match: offset_bound 10, alpha_floor 0.9).
+# So it ships at floor 0.9 (pretrain.alpha_floor: trained at 0.5, since training at 0.9 would
+# starve the gate's gradient below it); the demo's train.model matches (offset_bound 10,
+# alpha_floor 0.9). Demo (fresh make report, fine-tuned by its train), eval_heavy, against the
+# weights before (config/pretrain-hardneg.yaml, diverged alignment) and no enhancement:
+#   inliers/pair 101.8 (before 98.8, none 103.0); scene inliers 87.6 (87.7 none); keypoints/frame
+#   479 (451, none 486); dense points 342,251 (342,943; none 341,702); PSNR 27.12 (27.67, none
+#   27.01); changed off the snow 0.058 % (0.245 %; bar 0.1 %). eval_light: every SLAM figure
+#   within 0.1 % of none. It removes less of the demo's snow than the weights before and harms less.
 # A veto on the temporal cue (change only where the centre is brighter than every neighbour's
 # 5x5 or 9x9 dilation by 8 / 4 levels) kept snow-free frames at 0.0004 % but left +0.02-0.05 dB of
 # the +2.95: the out-of-domain snow (real hover masks) mostly stays put between frames.
@@ -42,6 +48,7 @@ dataset:
       overlay: 0.5
     vflip: true
 pretrain:
+  alpha_floor: 0.9
   average_from: 200
   length: 24
   masks:

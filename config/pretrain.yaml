@@ -1,7 +1,7 @@
 # Pre-training recipe, stage 1 of what ships (resources/weights/<preset>.pt + .json): this file,
-# then config/pretrain-hardneg.yaml from its last step, which writes them with --ship:
+# then config/pretrain-bounded-id3.yaml from its last step, which writes them with --ship:
 #   PYTHONPATH=src python -m marinesnow.train.pretrain --config config/pretrain.yaml --out results/pretrain
-#   PYTHONPATH=src python -m marinesnow.train.pretrain --config config/pretrain-hardneg.yaml --out results/pretrain-hardneg --ship
+#   PYTHONPATH=src python -m marinesnow.train.pretrain --config config/pretrain-bounded-id3.yaml --out results/pretrain-bounded-id3 --ship
 # Needs the demo's frame and mask stores (`make` builds them: results/store/clean/, results/masks/)
 # and the SUBVO frames beside the repository (../shared/data/subvo, read in place, never copied).
 #
@@ -11,6 +11,8 @@
 # stage 2 with hard negatives (config/pretrain-hardneg.yaml) starts from its last step, model_last.pt.
 # Stop 31 (2026-12-23) shipped that two-stage model (resources/weights/tiny.json records both
 # stages' recipes; `--check` rebuilds stage 1 from the JSON when its file is not here).
+# 2026-12-24 reran this file (validation 36.32 dB at step 3200) and shipped its stage 2
+# config/pretrain-bounded-id3.yaml in place of pretrain-hardneg.yaml.
 # This file is the best candidate so far (2026-12-15, stop 23), run E: out of domain it passes
 # the do-no-harm test at both strengths (+1.00 dB), but fine-tuned by the demo (train.init) it
 # broke SfM on eval_light (ATE 0.165 m vs 0.0013, dense points -8.5 %, reprojection error 0.86 px

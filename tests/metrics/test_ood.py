@@ -155,11 +155,11 @@ def test_weights_leave_snow_free_frames_alone(weights):
     worst = max(rows, key=lambda r: r["changed_off_snow"])
     assert worst["changed_off_snow"] <= SNOW_FREE_CHANGED_MAX, worst
     assert summarize_change(rows)["max_colour_shift"] <= 0.5
-    # the frame's edge mirrored out (the enhancer's default border) is what keeps the shipped
-    # weights within the bar: without it their changes at the frame's edge cross it (0.021 %, measured)
+    # the frame's edge mirrored out (the enhancer's default border) keeps the model's padding from
+    # darkening pixels at the edge (the weights before these crossed the bar without it: 0.021 %)
     if weights[0] == "shipped":
         bare = score_change(model_enhancer(model, border=0), items)
-        assert max(r["changed_off_snow"] for r in bare) > SNOW_FREE_CHANGED_MAX
+        assert max(r["changed_off_snow"] for r in bare) >= worst["changed_off_snow"]
 
 
 def test_weights_gain_2db_out_of_domain(ood_rows):

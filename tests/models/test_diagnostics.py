@@ -67,11 +67,9 @@ def test_a_bounded_model_reports_the_offsets_it_samples_with():
     assert build_model("tiny").frontend.pcd.cas_dcn.max_offset == 0.0  # the default leaves them free
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "the shipped weights' full-resolution DCN has diverged (issue 14): on a static scene it predicts "
-    "offsets of 20-30 px (63 px on a real SUBVO frame; 0.6 px in fec78eb's weights), where the coarser "
-    "levels and the cascade stay near 1 px"))
 def test_shipped_weights_align_a_static_scene_with_small_offsets():
+    """The weights before config/pretrain-bounded-id3.yaml had diverged here: 20-30 px at full
+    resolution on a static scene (63 px on a real SUBVO frame); these read 0.6 px."""
     from marinesnow.models.checkpoint import load_model
 
     model = load_model(shipped_weights())

@@ -19,8 +19,9 @@ def test_shipped_weights_load_and_match_their_json():
     model = load_model(pt)
     # (a JSON from before a config key was added lacks it; the key's default is what loads)
     assert model.config.head == "gated" and model.config == ModelConfig.from_dict(info["model_config"])
-    # the two-stage recipe's model (config/pretrain-hardneg.yaml), which the demo's train.model matches
+    # the two-stage recipe's model (config/pretrain-bounded-id3.yaml), which the demo's train.model matches
     assert model.config.snow_cues and model.config.darken_only and info["init"]["sha256"]
+    assert model.config.offset_bound == 10.0 and model.config.alpha_floor == 0.9 == info["recipe"]["pretrain"]["alpha_floor"]
 
 
 def test_missing_and_corrupt_weights_are_one_line_naming_the_file(tmp_path):

@@ -46,9 +46,8 @@ def test_demo_snow_hurts_slam_and_the_model_does_no_harm(demo):
     of its inliers (and >= 25 % of the dense points of the clean twin as delivered, whose lead on
     inliers is smaller: most of the lossless twin's is the codec's). Issue 14's harm bars: our model
     keeps the scene (colour shift <= 2 grey levels), is not flagged by the report, changes no more
-    than 0.1 % of its pixels off the snow by more than 10 grey levels on eval_light (eval_heavy's
-    is a strict xfail), is not less stable than its input,
-    loses no more than 3 % of eval_heavy's scene inliers and no SLAM figure by more than 3 % on
+    than 0.1 % of its pixels off the snow by more than 10 grey levels on either sequence, is not
+    less stable than its input, loses no more than 3 % of eval_heavy's scene inliers and no SLAM figure by more than 3 % on
     eval_light."""
     rows = _rows(demo)
     none, clean = rows[("eval_heavy", "none")], rows[("eval_heavy", "clean")]
@@ -63,7 +62,7 @@ def test_demo_snow_hurts_slam_and_the_model_does_no_harm(demo):
         base, ours = rows[(seq, "none")], rows[(seq, "bvimamba")]
         assert ours["colour_shift_off_snow"] <= 2.0, seq
         assert ours["warp_error"] <= 1.02 * base["warp_error"], seq
-    # the absolute 0.1 % holds on eval_light (measured 0.084 %); eval_heavy's is the strict xfail below
+    # the absolute 0.1 % (measured 0.035 % on eval_light; eval_heavy's has its own test below)
     assert rows[("eval_light", "bvimamba")]["changed_off_snow"] <= HARM_CHANGED_SHARE
     # and the report does not flag the model (its bar: the clean twin's own share, at least 0.1 %)
     summary = json.loads((demo / "results" / "metrics" / "summary.json").read_text())
@@ -77,22 +76,18 @@ def test_demo_snow_hurts_slam_and_the_model_does_no_harm(demo):
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "issue 14's bar, open: the shipped weights fine-tuned by the demo get 99.3 inliers per pair on "
-    "eval_heavy against 103.0 for no enhancement (measured at stop 31); most of the loss is matches on "
-    "rendered flakes that pass RANSAC (scene inliers 86.6 vs 87.7), and a remover that pastes the clean "
-    "twin into the renderer's snow region gets 101.1 (bench/bench_slam_ceiling.py)"))
+    "issue 14's bar, open: the shipped weights fine-tuned by the demo get 101.8 inliers per pair on "
+    "eval_heavy against 103.0 for no enhancement (measured 2026-12-24; 98.8 with the weights before); "
+    "scene inliers 87.6 vs 87.7, and a remover that pastes the clean twin into the renderer's snow "
+    "region gets 101.1 (bench/bench_slam_ceiling.py)"))
 def test_demo_model_keeps_every_inlier_on_eval_heavy(demo):
     rows = _rows(demo)
     assert rows[("eval_heavy", "bvimamba")]["matches_inlier_per_pair"] >= rows[("eval_heavy", "none")][
         "matches_inlier_per_pair"]
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "issue 14's absolute harm bar, open on eval_heavy: the demo's fine-tune of the shipped weights changes "
-    "0.24 % of the pixels off the snow (grown 2 px) by more than 10 levels (measured at stop 31), against "
-    "0.1 %; at stop 30 92 % of such pixels moved toward the clean twin (the flakes' glow and codec fringe), "
-    "and the clean twin itself differs from the input there on 4.1 % (as delivered)"))
 def test_demo_model_changes_at_most_a_thousandth_off_the_snow_on_eval_heavy(demo):
+    """Issue 14's absolute harm bar (measured 0.058 %; the weights before the bounded alignment, 0.24 %)."""
     assert _rows(demo)[("eval_heavy", "bvimamba")]["changed_off_snow"] <= HARM_CHANGED_SHARE
 
 
