@@ -3,9 +3,10 @@
 import json
 
 import numpy as np
+import pytest
 
 from marinesnow.metrics.features import FeatureOptions, keypoints_per_frame
-from marinesnow.metrics.harm import GROW_PX, change_metrics, detect_snow, grow, harm_inputs, on_region, split_summary
+from marinesnow.metrics.harm import GROW_PX, change_metrics, detect_snow, grow, harm_inputs, on_region, snow_removed, split_summary
 from marinesnow.metrics.summary import _share
 from marinesnow.report.summary import harm_flags, method_table
 
@@ -118,3 +119,28 @@ def test_both_ceilings_give_shares_and_are_never_a_method(tmp_path):
     # without a delivered twin: no such column, the rendered one's always
     df = summary_table([f for f in files if "clean_delivered" not in str(f)])
     assert "matches_inlier_per_pair_recovered" in df and "matches_inlier_per_pair_recovered_delivered" not in df
+
+
+def test_snow_removed_is_the_share_of_the_snow_light_taken_away():
+    """Against a per-pixel loop on random frames; 0 for the input, 1 for the clean twin, ½ for
+    half the snow's light, and frames with no twin or no snow left out."""
+    rng = np.random.default_rng(5)
+    cleans = [rng.integers(0, 150, (24, 32, 3), dtype=np.uint8) for _ in range(3)]
+    regions = [rng.random((24, 32)) > 0.9 for _ in range(3)]
+    snow = [np.where(r[..., None], rng.integers(20, 100, (24, 32, 3)), 0) for r in regions]
+    inputs = [(c + s).astype(np.uint8) for c, s in zip(cleans, snow)]
+    outs = [np.clip(i.astype(int) - rng.integers(-10, 60, i.shape), 0, 255).astype(np.uint8) for i in inputs]
+    took = added = 0.0
+    for out, inp, ref, reg in zip(outs, inputs, cleans, regions):
+        for y, x in zip(*np.nonzero(reg)):
+            for c in range(3):
+                took += int(inp[y, x, c]) - int(out[y, x, c])
+                added += int(inp[y, x, c]) - int(ref[y, x, c])
+    assert snow_removed(outs, inputs, cleans, regions) == pytest.approx(took / added, rel=1e-12)
+    assert snow_removed(inputs, inputs, cleans, regions) == 0.0
+    assert snow_removed(cleans, inputs, cleans, regions) == 1.0
+    half = [(c + s // 2).astype(np.uint8) for c, s in zip(cleans, snow)]
+    assert snow_removed(half, inputs, cleans, regions) == pytest.approx(0.5, abs=0.01)
+    # a frame without its twin or without snow counts for nothing; no snow anywhere: None
+    assert snow_removed(cleans, inputs, [cleans[0], None, cleans[2]], [regions[0], regions[1], regions[2] & False]) == 1.0
+    assert snow_removed(cleans, inputs, cleans, [r & False for r in regions]) is None

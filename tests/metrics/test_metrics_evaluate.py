@@ -55,7 +55,7 @@ def evaluated(recording, tmp_path_factory):
     gt = {k: recording[k] for k in ("clean", "poses", "intrinsics", "depth")}
     res = {}
     for method, video in (("none", recording["video"]), ("clean", recording["clean"])):
-        res[method] = ev.evaluate(video, out / method / "syn", opts, gt_files=gt,
+        res[method] = ev.evaluate(video, out / method / "syn", opts, gt_files=gt, input_video=recording["video"],
                                   labels={"sequence": "syn", "method": method})
     return out, res
 
@@ -68,6 +68,8 @@ def test_the_metrics_move_the_right_way_on_a_rendered_sequence(evaluated):
     assert snowy["dense_points"] < clean["dense_points"]
     assert snowy["psnr"] < 40 and clean["psnr"] is None  # identical to the truth: infinite PSNR
     assert snowy["ssim"] < clean["ssim"] == pytest.approx(1.0)
+    # on the (detected) snow the twin has taken all of the snow's light away, the input none
+    assert snowy["snow_removed"] == 0.0 and clean["snow_removed"] == 1.0
 
 
 def test_outputs_and_ground_truth_metrics(evaluated):

@@ -57,6 +57,13 @@ def test_verdicts_name_the_best_method_or_say_that_none_helps():
     assert said[0][1] is True
     assert texts[1].startswith("For tracking, no method beats no enhancement") and said[1][1] is False
     assert texts[2].startswith("ours (ours):")  # the learned model before the filters
+    # the share of the snow's light taken away, where the metrics have it (a mean over sequences)
+    assert "snow's light" not in texts[2]
+    for r, sr in zip(rows, [0.0, 0.02, 0.5, 0.0, 0.06, 0.7]):
+        r["snow_removed"] = sr
+    texts = [t for t, _ in summary.verdicts(summary.method_table(rows), {"ours": "model"})]
+    assert texts[2].endswith("; it takes away 4% of the snow's light (the clean twin: 100%).")
+    assert "takes away 60% of the snow's light" in texts[3]
     html = summary.render([], ReportContext(config={}))
     assert "No metrics yet" in html
 

@@ -58,6 +58,8 @@ def test_demo_snow_hurts_slam_and_the_model_does_no_harm(demo):
     delivered = rows[("eval_heavy", "clean_delivered")]
     assert delivered["dense_points"] >= 1.25 * none["dense_points"]
     assert none["matches_inlier_per_pair"] < delivered["matches_inlier_per_pair"] < clean["matches_inlier_per_pair"]
+    # on the renderer's snow layer the input keeps all of the snow's light and the twin none of it
+    assert none["snow_removed"] == 0.0 and clean["snow_removed"] == 1.0
     for seq in ("eval_heavy", "eval_light"):
         base, ours = rows[(seq, "none")], rows[(seq, "bvimamba")]
         assert ours["colour_shift_off_snow"] <= 2.0, seq

@@ -141,7 +141,7 @@ SUMMARY_KEYS = [
     "rpe_rot_rmse_deg", "dense_accuracy_median", "dense_completeness", "dense_fscore", "dense_within_depth_tol",
     "keypoints_snow_per_frame", "keypoints_scene_per_frame", "matches_inlier_snow_per_pair",
     "matches_inlier_scene_per_pair", "psnr_off_snow_vs_input", "colour_shift_off_snow", "changed_off_snow",
-    "warp_error", "warp_pairs",
+    "warp_error", "warp_pairs", "snow_removed",
     "time_total_s",
 ]
 
@@ -212,7 +212,7 @@ def evaluate(video: str | os.PathLike, out_dir: str | os.PathLike, opts: Metrics
     # 4. ground truth
     t0 = time.perf_counter()
     gtm, per_frame = _ground_truth_metrics(images, frames, rec, np.asarray(pcd.points), gt, opts.groundtruth, regions,
-                                           threads=opts.threads)
+                                           threads=opts.threads, inputs=inputs)
     timings["groundtruth"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - t_all
 
@@ -286,7 +286,7 @@ def _clean_json(d: dict) -> dict:
 
 
 def _ground_truth_metrics(images, frames, rec, points, gt: GroundTruth, opts: GroundTruthOptions, regions=None,
-                          threads: int = 1):
+                          threads: int = 1, inputs=None):
     # the warping error on the static scene needs only the true geometry, not the reconstruction
     m: dict = stability_mod.temporal_stability(images, frames, gt, regions)
     per_frame: dict[int, tuple[float, float]] = {}
@@ -299,6 +299,8 @@ def _ground_truth_metrics(images, frames, rec, points, gt: GroundTruth, opts: Gr
             ps = np.array([v[0] for v in per_frame.values()])
             m["psnr"] = float(np.mean(ps[np.isfinite(ps)])) if np.isfinite(ps).any() else float("inf")
             m["ssim"] = float(np.mean([v[1] for v in per_frame.values()]))
+        if inputs is not None and regions is not None:
+            m["snow_removed"] = harm_mod.snow_removed(images, inputs, [gt.clean.get(f) for f in frames], regions)
     align = None
     if gt.trajectory is not None:
         have = set(int(f) for f in gt.trajectory.frames)

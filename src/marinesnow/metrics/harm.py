@@ -14,6 +14,10 @@ spread over the frame; a few confident blobs on the scene (a highlight on a pole
 timestamp, the grout between tiles darkened as if they were flakes) barely move either, so the
 change is also counted per pixel: the share of off-snow pixels changed by more than
 ``CHANGE_LEVELS`` grey levels in some channel, more than the snow can have put there.
+
+On the snow, where a clean twin exists, :func:`snow_removed` says how much of the snow's light a
+method took away (0: none of it, 1: all, down to the clean twin): the SLAM figures move only
+when it is large, so it tells a timid remover from one that removes the wrong things.
 """
 
 from __future__ import annotations
@@ -90,6 +94,22 @@ def change_metrics(outputs: list[np.ndarray], inputs: list[np.ndarray], regions:
     return {"psnr_off_snow_vs_input": float(np.nanmean(ps)),
             "colour_shift_off_snow": float(np.nanmax([r["colour_shift"] for r in rows])),
             "changed_off_snow": float(np.nanmean([r["changed_off_snow"] for r in rows]))}
+
+
+def snow_removed(outputs: list[np.ndarray], inputs: list[np.ndarray], cleans: list, regions: list) -> float | None:
+    """The share of the snow's light that ``outputs`` took away on the snow: the sum over every
+    frame's snow ``regions`` ``(H, W)`` of input − output, over the same sum of input − clean
+    (``(H, W, 3)`` uint8 frames, all channels). 0 for the input itself, 1 for the clean twin;
+    above 1 darker than the truth, below 0 brighter than the input. Frames without a clean twin
+    or region are left out; None when the snow added no light there."""
+    took = added = 0.0
+    for out, inp, ref, reg in zip(outputs, inputs, cleans, regions):
+        if ref is None or reg is None or ref.shape != inp.shape or not reg.any():
+            continue
+        i = inp[reg].astype(np.float64)
+        took += float((i - out[reg]).sum())
+        added += float((i - ref[reg]).sum())
+    return took / added if added > 0 else None
 
 
 def split_summary(rows: list[dict]) -> dict:

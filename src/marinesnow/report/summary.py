@@ -36,6 +36,8 @@ COLUMNS = [
     ("matches_inlier_scene_per_pair", "scene inliers / pair", "{:.0f}", +1),
     ("keypoints_scene_per_frame", "scene keypoints / frame", "{:.0f}", 0),
     ("keypoints_snow_per_frame", "snow keypoints / frame", "{:.0f}", -1),
+    # neither way: 100 % is the clean twin, above it darker than the truth
+    ("snow_removed", "snow light removed", "{:.0%}", 0),
     ("psnr_off_snow_vs_input", "off-snow PSNR vs input (dB)", "{:.1f}", 0),
     ("colour_shift_off_snow", "colour shift off snow", "{:.2f}", -1),
     ("changed_off_snow", "off-snow pixels changed > 10 levels", "{:.3%}", -1),
@@ -110,7 +112,9 @@ def verdicts(table_: dict[str, dict], kinds: dict[str, str]) -> list[tuple[str, 
         if parts:
             good = (t["ratio_dense_points"] or 0) >= 1 and (t["ratio_matches_inlier_per_pair"] or 0) >= 1
             who = f"{m} (ours)" if kinds.get(m) == "model" else m
-            out.append((f"{who}: {', '.join(parts)} against no enhancement.", good))
+            sr = t.get("snow_removed")  # what SLAM's figures hang on: how much of the snow went
+            took = f"; it takes away {sr:.0%} of the snow's light (the clean twin: 100%)" if sr is not None else ""
+            out.append((f"{who}: {', '.join(parts)} against no enhancement{took}.", good))
     return out
 
 
