@@ -8,11 +8,11 @@ import pytest
 
 from marinesnow.metrics.harm import change_outside_snow
 from marinesnow.metrics.ood import (
-    PALETTES,
-    model_enhancer,
-    ood_items,
-    repalette,
-    score_items,
+    BAR_STRENGTHS,
+    bar_block,
+    bar_free_rows,
+    bar_rows,
+    bar_sources,
     summarize,
 )
 from marinesnow.models.weights import WEIGHTS_DIR
@@ -96,23 +96,13 @@ def test_the_oracle_restores_exactly_the_pixels_over_each_threshold():
     assert row["error_share_at_most_10"] == pytest.approx(se[np.abs(layer).max(-1) <= 10].sum() / se.sum())
 
 
-#: the snow sample at full strength and attenuated to a quarter (light snow): a model that blends
-#: a colour-biased restoration in everywhere gains on heavy snow and harms light snow, so the
-#: check of "never worse" needs both (measured: a 2400-step run at +2.80 dB mean, +0.70 dB worst
-#: on full-strength snow was -1.50 dB on an item of the quarter-strength set)
-STRENGTHS = (1.0, 0.25)
-
-
 #: the weights these bars hold for: the shipped ones (the sessions' candidates were tested here too
 #: before one was shipped)
 WEIGHTS = {"shipped": ("tiny", WEIGHTS_DIR)}
 
 
 def _held_out_sources():
-    from marinesnow.dataset.store import load_image_folder
-
-    held_out = load_image_folder(SUBVO / "images", 180, 220, (640, 360))  # frames the recipe never trains on
-    return {"subvo": held_out, **{f"subvo_{k}": repalette(held_out, p) for k, p in PALETTES.items()}}
+    return bar_sources(SUBVO)  # frames the recipe never trains on
 
 
 @pytest.fixture(scope="module", params=list(WEIGHTS))
@@ -127,40 +117,58 @@ def weights(request):
 
 @pytest.fixture(scope="module")
 def ood_rows(weights):
-    _, model = weights
-    sources = _held_out_sources()
-    masks = np.load(WEIGHTS_DIR / "ood_snow.npz")["masks"]
-    rows = []
-    for strength in STRENGTHS:
-        scaled = np.rint(masks * strength).astype(np.int16)
-        items = ood_items(sources, scaled, per_source=2, frames=model.num_frames, seed=3)
-        rows += [{**r, "strength": strength} for r in score_items(model_enhancer(model), items)]
-    return rows
+    return bar_rows(weights[1], _held_out_sources(), np.load(WEIGHTS_DIR / "ood_snow.npz")["masks"])
+
+
+@pytest.fixture(scope="module")
+def free_rows(weights):
+    return bar_free_rows(weights[1], _held_out_sources())
 
 
 def test_weights_do_no_harm_out_of_domain(ood_rows):
-    assert {r["strength"] for r in ood_rows} == set(STRENGTHS)
+    assert {r["strength"] for r in ood_rows} == set(BAR_STRENGTHS)
     s = summarize(ood_rows)
     worst = min(ood_rows, key=lambda r: r["output_psnr"] - r["input_psnr"])
     assert worst["output_psnr"] >= worst["input_psnr"] - 0.05, worst  # never worse than the snowy input
     assert s["mean_colour_shift"] <= 2.0, s
 
 
-def test_weights_leave_snow_free_frames_alone(weights):
-    from marinesnow.metrics.ood import SNOW_FREE_CHANGED_MAX, score_change, snow_free_items, summarize_change
+def test_weights_leave_snow_free_frames_alone(weights, free_rows):
+    from marinesnow.metrics.ood import SNOW_FREE_CHANGED_MAX, summarize_change
 
     _, model = weights
-    items = snow_free_items(_held_out_sources(), per_source=2, frames=model.num_frames, seed=5)
-    rows = score_change(model_enhancer(model), items)
+    rows = free_rows
     worst = max(rows, key=lambda r: r["changed_off_snow"])
     assert worst["changed_off_snow"] <= SNOW_FREE_CHANGED_MAX, worst
     assert summarize_change(rows)["max_colour_shift"] <= 0.5
     # the frame's edge mirrored out (the enhancer's default border) keeps the model's padding from
     # darkening pixels at the edge (the weights before these crossed the bar without it: 0.021 %)
     if weights[0] == "shipped":
-        bare = score_change(model_enhancer(model, border=0), items)
+        bare = bar_free_rows(model, _held_out_sources(), border=0)
         assert max(r["changed_off_snow"] for r in bare) >= worst["changed_off_snow"]
 
 
 def test_weights_gain_2db_out_of_domain(ood_rows):
     assert summarize([r for r in ood_rows if r["strength"] == 1.0])["mean_psnr_gain_db"] >= 2.0
+
+
+def _close(got, want, path="test_ood"):
+    if isinstance(want, dict):
+        assert set(got) == set(want), path
+        for k in want:
+            _close(got[k], want[k], f"{path}.{k}")
+    elif isinstance(want, float):
+        assert got == pytest.approx(want, rel=1e-3, abs=1e-6), path
+    else:
+        assert got == want, path
+
+
+def test_the_weights_json_quotes_these_sets(weights, ood_rows, free_rows):
+    """The report's weights section quotes the JSON's ``test_ood`` block (written by ``pretrain
+    --rescore``): it must be what these weights give on these sets today."""
+    import json
+
+    if weights[0] != "shipped":
+        pytest.skip("only the shipped weights have a JSON")
+    info = json.loads((WEIGHTS_DIR / "tiny.json").read_text())
+    _close(bar_block(ood_rows, free_rows), info["test_ood"])

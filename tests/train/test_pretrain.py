@@ -279,3 +279,33 @@ def test_the_json_scores_the_change_on_the_snow_free_validation_frames(trained):
     again = score_change(model_enhancer(load_model(root / "out" / "model.pt")), items)
     assert again == info["snow_free_items"]
     assert info["snow_free"]["max_changed"] == max(r["changed_off_snow"] for r in again)
+
+
+def test_rescore_writes_the_bars_own_set_where_the_subvo_frames_are(trained, tmp_path):
+    """Beside ``../shared/data/subvo`` (here a stand-in folder of frames), ``--rescore`` also writes
+    the ``test_ood`` block the report quotes: the bars' set of ``tests/metrics/test_ood.py``."""
+    import shutil
+
+    import cv2
+
+    from marinesnow.metrics import ood
+
+    root, _, meta = trained
+    repo, images = tmp_path / "repo", tmp_path / "shared" / "data" / "subvo" / "images"
+    repo.mkdir()
+    images.mkdir(parents=True)
+    for name in ("scene.npy", "masks.npy"):
+        shutil.copy(root / name, repo / name)
+    rng = np.random.default_rng(2)
+    yy, xx = np.mgrid[0:36, 0:64]
+    for i in range(ood.BAR_FRAMES[1]):  # a textured, slowly panning scene: windows the model sees as video
+        im = (110 + 50 * np.sin((xx + i) / 4.0) * np.cos(yy / 6.0))[..., None] + rng.normal(0, 2, (36, 64, 3))
+        cv2.imwrite(str(images / f"{i:05d}.png"), im.clip(0, 255).astype(np.uint8))
+    shutil.copy(root / "out" / "model.pt", repo / "tiny.pt")
+    info = {**json.loads(meta.read_text()), "sha256": pretrain.sha256_of(repo / "tiny.pt")}
+    (repo / "tiny.json").write_text(json.dumps(info))
+    block = pretrain.rescore(repo / "tiny.json", repo)["test_ood"]
+    assert json.loads((repo / "tiny.json").read_text())["test_ood"] == json.loads(json.dumps(block))
+    assert block["snow_free"]["items"] == 2 * (1 + len(ood.PALETTES))
+    assert [block[f"strength_{s}"]["items"] for s in ood.BAR_STRENGTHS] == [2 * (1 + len(ood.PALETTES))] * 2
+    assert block["snow_free_worst"]["source"].startswith("subvo")

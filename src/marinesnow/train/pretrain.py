@@ -33,6 +33,7 @@ from ..dataset.store import load_image_folder, open_store
 from ..errors import UserError
 from ..metrics.ood import (
     PALETTES,
+    bar_scores,
     model_enhancer,
     ood_items,
     repalette,
@@ -171,8 +172,8 @@ def out_of_domain_scores(model, doc: dict, root: Path, val: list) -> dict:
 
 def rescore(meta: str | Path, root: str | Path = ".") -> dict:
     """Score shipped weights again (their JSON ``meta``, rewritten in place) with today's enhancer,
-    on their recipe's own items: figures taken before a change to the enhancer (the frame border)
-    are not what the product does with them."""
+    on their recipe's own items and the bars' set (``test_ood``): figures taken before a change to
+    the enhancer (the frame border) are not what the product does with them."""
     meta = Path(meta)
     try:
         info = json.loads(meta.read_text())
@@ -182,8 +183,10 @@ def rescore(meta: str | Path, root: str | Path = ".") -> dict:
     model = load_model(shipped_weights(meta.stem, meta.parent))
     _, val, _ = pretrain_data(info["recipe"], Path(root), model.num_frames)
     info.update(out_of_domain_scores(model, info["recipe"], Path(root), val))
+    info.update(bar_scores(model, Path(root) / "../shared/data/subvo"))  # the bars' set, as the test finds it
     write_json(meta, info)
     return info
+
 
 
 def run(config: str | Path, out: str | Path, ship: bool = False, root: str | Path = ".") -> dict:
@@ -203,7 +206,7 @@ def run(config: str | Path, out: str | Path, ship: bool = False, root: str | Pat
             "recipe": doc, "manifest_sha256": manifest_hash, "data_sha256": data_hash, "steps": summary["steps"],
             "train_seconds": summary["train_seconds"], "device": summary["device"],
             "validation": {k: summary.get(k) for k in ("val_psnr", "val_ssim", "input_psnr", "input_ssim")},
-            **scores, "command": command}
+            **scores, **bar_scores(shipped_model, root / "../shared/data/subvo"), "command": command}
     if (parent := init_provenance(doc)) is not None:
         info["init"] = parent
     if averaged:
