@@ -8,13 +8,9 @@ import pytest
 
 from marinesnow.metrics.harm import change_outside_snow
 from marinesnow.metrics.ood import (
-    BAR_STRENGTHS,
-    bar_block,
-    bar_free_rows,
-    bar_rows,
-    bar_sources,
     summarize,
 )
+from marinesnow.metrics.ood_bars import BAR_STRENGTHS, bar_block, bar_free_rows, bar_rows, bar_sources
 from marinesnow.models.weights import WEIGHTS_DIR
 
 SUBVO = Path(__file__).resolve().parents[3] / "shared" / "data" / "subvo"

@@ -288,7 +288,7 @@ def test_rescore_writes_the_bars_own_set_where_the_subvo_frames_are(trained, tmp
 
     import cv2
 
-    from marinesnow.metrics import ood
+    from marinesnow.metrics import ood, ood_bars
 
     root, _, meta = trained
     repo, images = tmp_path / "repo", tmp_path / "shared" / "data" / "subvo" / "images"
@@ -298,7 +298,7 @@ def test_rescore_writes_the_bars_own_set_where_the_subvo_frames_are(trained, tmp
         shutil.copy(root / name, repo / name)
     rng = np.random.default_rng(2)
     yy, xx = np.mgrid[0:36, 0:64]
-    for i in range(ood.BAR_FRAMES[1]):  # a textured, slowly panning scene: windows the model sees as video
+    for i in range(ood_bars.BAR_FRAMES[1]):  # a textured, slowly panning scene: windows the model sees as video
         im = (110 + 50 * np.sin((xx + i) / 4.0) * np.cos(yy / 6.0))[..., None] + rng.normal(0, 2, (36, 64, 3))
         cv2.imwrite(str(images / f"{i:05d}.png"), im.clip(0, 255).astype(np.uint8))
     shutil.copy(root / "out" / "model.pt", repo / "tiny.pt")
@@ -307,5 +307,5 @@ def test_rescore_writes_the_bars_own_set_where_the_subvo_frames_are(trained, tmp
     block = pretrain.rescore(repo / "tiny.json", repo)["test_ood"]
     assert json.loads((repo / "tiny.json").read_text())["test_ood"] == json.loads(json.dumps(block))
     assert block["snow_free"]["items"] == 2 * (1 + len(ood.PALETTES))
-    assert [block[f"strength_{s}"]["items"] for s in ood.BAR_STRENGTHS] == [2 * (1 + len(ood.PALETTES))] * 2
+    assert [block[f"strength_{s}"]["items"] for s in ood_bars.BAR_STRENGTHS] == [2 * (1 + len(ood.PALETTES))] * 2
     assert block["snow_free_worst"]["source"].startswith("subvo")

@@ -33,7 +33,6 @@ from ..dataset.store import load_image_folder, open_store
 from ..errors import UserError
 from ..metrics.ood import (
     PALETTES,
-    bar_scores,
     model_enhancer,
     ood_items,
     repalette,
@@ -43,6 +42,7 @@ from ..metrics.ood import (
     summarize,
     summarize_change,
 )
+from ..metrics.ood_bars import bar_scores
 from ..models.bvimamba import build_model
 from ..models.checkpoint import average_models, checkpoints, load_model, model_meta, save_model
 from ..models.presets import model_config
@@ -183,7 +183,7 @@ def rescore(meta: str | Path, root: str | Path = ".") -> dict:
     model = load_model(shipped_weights(meta.stem, meta.parent))
     _, val, _ = pretrain_data(info["recipe"], Path(root), model.num_frames)
     info.update(out_of_domain_scores(model, info["recipe"], Path(root), val))
-    info.update(bar_scores(model, Path(root) / "../shared/data/subvo"))  # the bars' set, as the test finds it
+    info.update(bar_scores(model, Path(root) / "../shared/data/subvo", WEIGHTS_DIR / "ood_snow.npz"))  # test_ood
     write_json(meta, info)
     return info
 
@@ -206,7 +206,7 @@ def run(config: str | Path, out: str | Path, ship: bool = False, root: str | Pat
             "recipe": doc, "manifest_sha256": manifest_hash, "data_sha256": data_hash, "steps": summary["steps"],
             "train_seconds": summary["train_seconds"], "device": summary["device"],
             "validation": {k: summary.get(k) for k in ("val_psnr", "val_ssim", "input_psnr", "input_ssim")},
-            **scores, **bar_scores(shipped_model, root / "../shared/data/subvo"), "command": command}
+            **scores, **bar_scores(shipped_model, root / "../shared/data/subvo", WEIGHTS_DIR / "ood_snow.npz"), "command": command}
     if (parent := init_provenance(doc)) is not None:
         info["init"] = parent
     if averaged:
