@@ -194,4 +194,3 @@ def model_enhancer(model, device: str = "cpu", border: int | None = None):
         return ((y.clamp(-1, 1) + 1) * 127.5).round().byte().permute(1, 2, 0).cpu().numpy()
 
     return run
-

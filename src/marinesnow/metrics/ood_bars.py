@@ -31,6 +31,8 @@ from .ood import (
 
 BAR_FRAMES = (180, 220)
 BAR_STRENGTHS = (1.0, 0.25)
+#: where the SUBVO frames lie, from the repository's root (read in place, never copied)
+SUBVO = Path("..") / "shared" / "data" / "subvo"
 
 
 def bar_sources(subvo) -> dict[str, np.ndarray]:
@@ -72,12 +74,15 @@ def bar_block(rows: list[dict], free: list[dict]) -> dict:
     return block
 
 
-def bar_scores(model, subvo, masks) -> dict:
-    """``{"test_ood": bar_block(...)}``: ``model`` on the bars' set from the SUBVO folder
-    ``subvo`` with the snow of ``masks`` (the shipped ``ood_snow.npz``), what the weights JSON
-    quotes and the report shows; {} when ``subvo`` is not there."""
-    if not (Path(subvo) / "images").is_dir():
+def bar_scores(model, root) -> dict:
+    """``{"test_ood": bar_block(...)}``: ``model`` on the bars' set from the SUBVO frames beside the
+    repository ``root`` with the shipped masks (``ood_snow.npz``): what the weights JSON quotes and
+    the report shows; {} when the frames are not there."""
+    from ..models.weights import WEIGHTS_DIR  # noqa: PLC0415
+
+    subvo = Path(root) / SUBVO
+    if not (subvo / "images").is_dir():
         return {}
     sources = bar_sources(subvo)
-    masks = np.load(masks)["masks"]
+    masks = np.load(WEIGHTS_DIR / "ood_snow.npz")["masks"]
     return {"test_ood": bar_block(bar_rows(model, sources, masks), bar_free_rows(model, sources))}

@@ -183,10 +183,9 @@ def rescore(meta: str | Path, root: str | Path = ".") -> dict:
     model = load_model(shipped_weights(meta.stem, meta.parent))
     _, val, _ = pretrain_data(info["recipe"], Path(root), model.num_frames)
     info.update(out_of_domain_scores(model, info["recipe"], Path(root), val))
-    info.update(bar_scores(model, Path(root) / "../shared/data/subvo", WEIGHTS_DIR / "ood_snow.npz"))  # test_ood
+    info.update(bar_scores(model, root))  # test_ood
     write_json(meta, info)
     return info
-
 
 
 def run(config: str | Path, out: str | Path, ship: bool = False, root: str | Path = ".") -> dict:
@@ -206,7 +205,7 @@ def run(config: str | Path, out: str | Path, ship: bool = False, root: str | Pat
             "recipe": doc, "manifest_sha256": manifest_hash, "data_sha256": data_hash, "steps": summary["steps"],
             "train_seconds": summary["train_seconds"], "device": summary["device"],
             "validation": {k: summary.get(k) for k in ("val_psnr", "val_ssim", "input_psnr", "input_ssim")},
-            **scores, **bar_scores(shipped_model, root / "../shared/data/subvo", WEIGHTS_DIR / "ood_snow.npz"), "command": command}
+            **scores, **bar_scores(shipped_model, root), "command": command}
     if (parent := init_provenance(doc)) is not None:
         info["init"] = parent
     if averaged:
