@@ -168,7 +168,11 @@ enhance:
 # Every enhance method on every evaluation sequence -> results/metrics/{method}/{sequence}/,
 # summary table results/metrics/summary.csv/.json. Every key: workflow/schemas/config.schema.yaml.
 metrics:
-  threads: 2
+  # one thread a job, two jobs side by side (-j2): a metrics job keeps about one core busy at
+  # 2 threads (CPU time 0.9x its wall), so one each runs the 14 jobs ~20 % sooner; and pycolmap
+  # at one thread is deterministic: the same SfM and dense figures every run (at 2 they
+  # wander: 342,042, 341,922 and 342,012 dense points in three runs of 'none' on eval_heavy)
+  threads: 1
   max_frames: 0              # 0 = every frame of the sequence
   features:
     detector: sift           # never capped by a feature budget (sift | orb)

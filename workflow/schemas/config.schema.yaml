@@ -799,8 +799,8 @@ properties:
       threads:
         type: integer
         minimum: 1
-        default: 2
-        description: "CPU threads of one metrics job: pycolmap's, and the per-frame loops (SIFT, PSNR/SSIM, change outside snow, plane sweeps), whose figures do not depend on it"
+        default: 1
+        description: "CPU threads of one metrics job: the per-frame loops' (SIFT, PSNR/SSIM, change outside snow, plane sweeps), whose figures do not depend on it, and pycolmap's, whose do: at 1 its SfM is the same every run, at more its bundle adjustment rounds differently run to run (the demo's dense points vary by ~0.05 %)"
       max_frames:
         type: integer
         minimum: 0

@@ -74,7 +74,7 @@ class MetricsOptions:
     k-th frame, at most this many (then evenly spaced over the sequence; 0 = no cap).
     """
 
-    threads: int = 2
+    threads: int = 1  # pycolmap is deterministic only at 1 (see the schema)
     max_frames: int = 0
     features_stride: int = 1
     sfm_stride: int = 3

@@ -56,7 +56,7 @@ class SfmOptions:
     ba_local_max_iterations: int = 10
     seed: int = 0
     restarts: int = 3
-    num_threads: int = 2
+    num_threads: int = 1  # at 1 the same reconstruction every run; more threads round differently
     verbose: bool = False
 
 
