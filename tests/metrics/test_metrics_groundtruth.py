@@ -169,6 +169,20 @@ def test_cloud_accuracy_and_completeness():
     assert res["accuracy_median"] == pytest.approx(0.001, abs=1e-4)
 
 
+@pytest.mark.parametrize("threads", [1, 2])
+def test_cloud_accuracy_completeness_equals_brute_force_at_any_thread_count(threads):
+    rng = np.random.default_rng(threads)
+    ref, pts = rng.uniform(0, 1, (400, 3)), rng.uniform(0, 1.2, (300, 3))
+    tol, cap = 0.05, 4.0
+    d = np.sqrt(((pts[:, None, :] - ref[None, :, :]) ** 2).sum(-1))  # (points, reference)
+    acc = np.minimum(d.min(axis=1), cap * tol)
+    res = gt.cloud_accuracy_completeness(pts, ref, tol, cap=cap, threads=threads)
+    assert res["accuracy_mean"] == pytest.approx(acc.mean(), abs=1e-12)
+    assert res["accuracy_median"] == pytest.approx(np.median(acc), abs=1e-12)
+    assert res["precision"] == pytest.approx(np.mean(acc <= tol), abs=1e-12)
+    assert res["completeness"] == pytest.approx(np.mean(d.min(axis=0) <= tol), abs=1e-12)
+
+
 def test_depth_agreement_and_backprojection_round_trip():
     K = np.array([[100.0, 0, 31.5], [0, 100.0, 23.5], [0, 0, 1]])
     pose = np.eye(4)

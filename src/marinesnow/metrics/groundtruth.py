@@ -218,7 +218,7 @@ def align_poses(est: np.ndarray, gt: np.ndarray) -> Sim3:
 
 
 def cloud_accuracy_completeness(points: np.ndarray, reference: np.ndarray, tolerance: float,
-                                cap: float = 20.0) -> dict:
+                                cap: float = 20.0, threads: int = 1) -> dict:
     """Accuracy and completeness of a cloud ``points`` ``(N, 3)`` against ``reference`` ``(M, 3)``.
 
     Accuracy: distances from each point to its nearest reference point (mean, median) and
@@ -227,7 +227,9 @@ def cloud_accuracy_completeness(points: np.ndarray, reference: np.ndarray, toler
     (Knapitsch et al. 2017, Tanks and Temples). Units are the reference's. Distances are
     searched up to ``cap`` × ``tolerance`` and clipped there (the mean is a truncated mean):
     a nearest-neighbour search for points far from every reference point (water, stray
-    outliers) is what made an unbounded search take 10× longer.
+    outliers) is what made an unbounded search take 10× longer. ``threads``: the searches'
+    workers, the job's cores (scipy's ``workers=-1`` would take every core of the machine
+    beside the other jobs); the figures do not depend on it.
     """
     from scipy.spatial import cKDTree
 
@@ -235,8 +237,8 @@ def cloud_accuracy_completeness(points: np.ndarray, reference: np.ndarray, toler
         return {"accuracy_mean": float("nan"), "accuracy_median": float("nan"), "precision": 0.0,
                 "completeness": 0.0, "fscore": 0.0, "tolerance": float(tolerance)}
     bound = cap * tolerance
-    d_acc, _ = cKDTree(reference).query(points, k=1, workers=-1, distance_upper_bound=bound)
-    d_com, _ = cKDTree(points).query(reference, k=1, workers=-1, distance_upper_bound=tolerance * 1.0001)
+    d_acc, _ = cKDTree(reference).query(points, k=1, workers=max(1, int(threads)), distance_upper_bound=bound)
+    d_com, _ = cKDTree(points).query(reference, k=1, workers=max(1, int(threads)), distance_upper_bound=tolerance * 1.0001)
     d_acc = np.minimum(d_acc, bound)
     prec = float(np.mean(d_acc <= tolerance))
     rec = float(np.mean(d_com <= tolerance))
