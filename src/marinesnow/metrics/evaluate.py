@@ -334,7 +334,7 @@ def _ground_truth_metrics(images, frames, rec, points, gt: GroundTruth, opts: Gr
             valid = gt.depths[np.isfinite(gt.depths) & (gt.depths > 0)]
             med = float(np.median(valid)) if len(valid) else float("nan")
             ref = gt_mod.backproject_depths(dposes, Kd, gt.depths, stride=opts.reference_stride)
-            acc = gt_mod.cloud_accuracy_completeness(pts, ref, opts.cloud_tolerance * med, threads=opts.threads)
+            acc = gt_mod.cloud_accuracy_completeness(pts, ref, opts.cloud_tolerance * med, threads=threads)
             m["dense_accuracy_median"] = acc["accuracy_median"]
             m["dense_accuracy_mean"] = acc["accuracy_mean"]
             m["dense_precision"] = acc["precision"]
