@@ -18,6 +18,12 @@ median of its own steps or frames. Random weights time the same operators as tra
 pre-training before it can ship: the figures say what it would buy, not what it would cost.
 
     .venv/bin/python bench/bench_designs.py [--repeats 3] [--frames 6] [--steps 5]
+
+Measured 2026-12-24 on the 2-core EPYC (quiet, one process per design): enhance 2.28 s a frame
+shipped, 1.30 at frames 3 (1.76x), 1.85 at groups 1 (1.24x), 1.20 at frames 3, groups 1,
+reconstruct 1 (1.90x); the train step 0.97 s, 0.63 at frames 3 (1.54x), 0.53 at frames 3,
+groups 1, reconstruct 1 (1.84x). bf16 autocast is no option on this CPU (no AVX-512 BF16 or
+AMX): an 8 -> 54 offset conv at 672x384 took 32x as long as in fp32.
 """
 
 from __future__ import annotations
