@@ -1,11 +1,12 @@
-"""Which model knobs buy throughput: candidate ``tiny`` designs against the shipped one.
+"""Which model knobs buy throughput: candidate ``tiny`` designs against the 5-frame one.
 
 Issue 16 asks for the model's training and enhancement at 2x; profiling put two thirds of a
 frame's time in the alignment (PCD of every frame of the window to the centre one), so the
 remaining speed lies in the design, not in a kernel. This times existing ``train.model`` knobs
 (``frames``, ``deformable_groups``, ``reconstruct_blocks``) with random weights, every design
 with the shipped design's gate options (the demo's ``train.model``), and prints each against
-the shipped design (``frames 5, groups 2``), measured side by side in one run:
+the tiny preset's own design (``frames 5, groups 2``: the weights shipped before 2026-12-25; the
+3-frame design ships since), measured side by side in one run:
 
 * **enhance**: CPU seconds a frame of the model method as the workflow runs it (streaming
   windows of a generated 640x360 clip, each frame's features cached), one torch thread;
@@ -40,10 +41,10 @@ from pathlib import Path
 import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
-DESIGNS = {
-    "shipped (frames 5, groups 2)": {},
-    "frames 3": {"frames": 3},
-    "groups 1": {"deformable_groups": 1},
+DESIGNS = {  # the first is the base of the speed-ups
+    "frames 5, groups 2 (preset)": {"frames": 5},
+    "frames 3 (shipped)": {"frames": 3},
+    "groups 1": {"frames": 5, "deformable_groups": 1},
     "frames 3, groups 1": {"frames": 3, "deformable_groups": 1},
     "frames 3, groups 1, reconstruct 1": {"frames": 3, "deformable_groups": 1, "reconstruct_blocks": 1},
 }

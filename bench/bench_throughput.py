@@ -126,8 +126,10 @@ def jobs_for(root: Path, args, checkpoint: Path) -> dict[str, dict]:
     jobs = {
         "train tiny samples/s": dict(what="train", preset=cfg["train"]["preset"], batch=cfg["train"]["batch_size"],
                                      crop=cfg["dataset"]["augment"]["crop"], steps=args.steps, model=model),
+        # the paper preset keeps the paper's 5-frame window whatever the demo's tiny model reads
         "train paper samples/s": dict(what="train", preset="paper", batch=1, crop=args.paper_crop,
-                                      steps=max(1, args.steps // 2), model=model),
+                                      steps=max(1, args.steps // 2),
+                                      model={k: v for k, v in model.items() if k != "frames"}),
         "enhance 640x360 frames/s": dict(what="enhance", spec=spec, checkpoint=str(checkpoint), h=360, w=640,
                                          frames=args.frames),
     }

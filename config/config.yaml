@@ -132,10 +132,11 @@ train:
   epochs: null
   batch_size: 2
   lr: 0.0001                 # a fine-tune: the shipped weights' own stage-2 rate
-  # the shipped weights' model (init: shipped needs the same): fixed snow cues for the alpha, a
-  # gate that may only darken (snow is added light) and acts only where its alpha is over 0.9,
-  # alignment offsets bounded to 10 px (config/pretrain-bounded-id3.yaml)
-  model: {snow_cues: true, darken_only: true, alpha_floor: 0.9, offset_bound: 10.0}
+  # the shipped weights' model (init: shipped needs the same): 3 input frames (the paper's 5 cost
+  # 1.8x the time on a CPU and generalised no better: config/pretrain.yaml), fixed snow cues for
+  # the alpha, a gate that may only darken (snow is added light) and acts only where its alpha is
+  # over 0.9, alignment offsets bounded to 10 px (config/pretrain-bounded-id3.yaml)
+  model: {frames: 3, snow_cues: true, darken_only: true, alpha_floor: 0.9, offset_bound: 10.0}
   loss: {kind: harmless, alpha_pos_weight: 3}   # L1 plus identity off the snow (train.loss)
   val_every: 100
   val_items: 16              # intermediate validations on 16 test pairs; the last one on all

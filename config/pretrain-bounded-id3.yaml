@@ -118,6 +118,7 @@ train:
   model:
     alpha_floor: 0.5
     darken_only: true
+    frames: 3
     snow_cues: true
     offset_bound: 10.0
   preset: tiny

@@ -1,3 +1,5 @@
+# History: a stage 2 of the 5-frame stage 1 (config/pretrain.yaml before 2026-12-25, when the
+# tiny model moved to 3 frames): to rerun it, run that file with its train.model.frames set to 5 first.
 # Stage 2 of the pre-training recipe, config/pretrain-hardneg.yaml (what shipped at stop 31) with
 # every alignment DCN's offsets bounded to 10 px of its level (train.model.offset_bound,
 # BasicVSR++'s bound): the shipped weights' full-resolution DCN had diverged (63 px mean |offset|

@@ -1,3 +1,5 @@
+# History: a stage 2 of the 5-frame stage 1 (config/pretrain.yaml before 2026-12-25, when the
+# tiny model moved to 3 frames): to rerun it, run that file with its train.model.frames set to 5 first.
 # Stage 2 of the pre-training recipe (NOT SHIPPED), stop 24, 2026-12-15: fine-tune the candidate of
 # config/pretrain.yaml (its output, results/pretrain/model.pt = the mean of run E's checkpoints
 # 1000-3200) with a gate that pays more for false positives (loss.alpha_pos_weight 3, was 20) at

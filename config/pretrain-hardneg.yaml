@@ -1,3 +1,5 @@
+# History: a stage 2 of the 5-frame stage 1 (config/pretrain.yaml before 2026-12-25, when the
+# tiny model moved to 3 frames): to rerun it, run that file with its train.model.frames set to 5 first.
 # Stage 2 of the pre-training recipe with hard negatives (stop 29, 2026-12-22): the last step of
 # config/pretrain.yaml's run (results/pretrain/model_last.pt; that run's checkpoint average is
 # near the identity) fine-tuned at the paper's lr 1e-4 for 1000 steps, as config/pretrain-finetune.yaml,

@@ -5,6 +5,15 @@
 # Needs the demo's frame and mask stores (`make` builds them: results/store/clean/, results/masks/)
 # and the SUBVO frames beside the repository (../shared/data/subvo, read in place, never copied).
 #
+# 2026-12-25: the tiny model ships with 3 input frames (train.model.frames; the preset and the
+# paper keep 5). bench/bench_designs.py: the alignment registers every frame of the window to
+# the centre one, so 3 frames enhance 1.76x and train 1.54x as fast as 5 on this CPU, and out of
+# domain they did better, not worse (tests/metrics/test_ood.py's sets, floor 0.9, the shipped
+# stage 2): +2.40 / +0.87 dB, shift 0.06 | quarter +0.20 | snow-free 0.0061 % against the
+# 5-frame weights' +2.12 / +0.62, 0.02 | +0.02 | 0.0069 %. This file at 3 frames, 2 threads:
+# 3200 steps in 2232 s (the 5-frame run: 3366 s), validation PSNR 35.62, 36.01, 36.19, 36.03,
+# 35.05, 35.84, 35.83, 36.10 at steps 400..3200 (input 35.32; the checkpoint average 36.14),
+# twice bit for bit (2026-12-24 and -25). The 5-frame figures below are the runs before.
 # Stop 29 (2026-12-22) reran this file on 2 threads (51 min of training): validation PSNR 35.45, 35.44, 35.45,
 # 35.45, 35.25, 35.66, 34.41, 36.11 at steps 400..3200 (not E's: the trajectory wanders with the
 # thread count); its checkpoint average is near the identity (+0.06 dB on the recipe's items), so
@@ -188,6 +197,7 @@ train:
     restore: 1.0
     restore_on: both
   model:
+    frames: 3
     snow_cues: true
     darken_only: true
     alpha_floor: 0.5

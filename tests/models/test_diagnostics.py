@@ -26,11 +26,11 @@ def _tiny() -> dict:
     return dict(PRESETS["tiny"])
 
 
-def static_window(h=48, w=64, seed=0) -> torch.Tensor:
-    """Five identical frames of a smooth random texture in the model's range: nothing to align."""
+def static_window(h=48, w=64, seed=0, frames=5) -> torch.Tensor:
+    """Identical frames of a smooth random texture in the model's range: nothing to align."""
     img = gaussian_filter(np.random.default_rng(seed).random((3, h, w)), sigma=(0, 2, 2))
     img = (img - img.min()) / (img.max() - img.min()) * 2 - 1
-    return torch.from_numpy(img).float().expand(1, 5, 3, h, w).contiguous()
+    return torch.from_numpy(img).float().expand(1, frames, 3, h, w).contiguous()
 
 
 def test_offsets_are_read_per_level_from_each_dcn():
@@ -73,5 +73,5 @@ def test_shipped_weights_align_a_static_scene_with_small_offsets():
     from marinesnow.models.checkpoint import load_model
 
     model = load_model(shipped_weights())
-    stats = alignment_offsets(model, static_window(96, 160))
+    stats = alignment_offsets(model, static_window(96, 160, frames=model.config.frames))
     assert all(s["mean_abs_offset_px"] <= 5.0 for s in stats.values()), stats
