@@ -4,6 +4,12 @@
 # its gate floor raised to 0.9 after training (pretrain.alpha_floor):
 #   PYTHONPATH=src python -m marinesnow.train.pretrain --config config/pretrain.yaml --out results/pretrain
 #   PYTHONPATH=src python -m marinesnow.train.pretrain --config config/pretrain-bounded-id3.yaml --out results/pretrain-bounded-id3 --ship
+# Since 2026-12-24 both stages read 3 frames (train.model.frames; config/pretrain.yaml says why):
+# this file at 3 frames, 1000 steps in 703 s on 2 threads, checkpoint-average validation PSNR
+# 36.26 dB (input 35.32; the last step 36.57), the recipe's own out-of-domain items +0.95 dB mean,
+# 0.00 worst (5 frames: +0.60, 0.00), snow-free worst 0.06 % (0.05 %); tests/metrics/test_ood.py's
+# sets at floor 0.9: +2.40 / +0.87 dB, shift 0.06 | quarter +0.20 | snow-free 0.0061 %, where the
+# 5-frame weights (the figures below) had +2.12 / +0.62, 0.02 | +0.02 | 0.0069 %.
 # 1000 steps, ~17 min on 2 threads; validation PSNR of the checkpoint average 36.56 dB (shipped 36.47).
 # Alignment stays sane: mean |offset| on a real SUBVO frame x5 is 0.6 px at full resolution
 # (0.1 / 0.4 / 0.8 px at 1/4, 1/2, cascade) in the average and at step 1000.
