@@ -93,7 +93,7 @@ clean_clips:       # minimal-snow reference footage: the pseudo ground truth
 snow_clips:        # snowy footage with a static background: the source of the snow masks
   hover_a: {recording: hover_heavysnow, start: 0, end: 20, patches: auto}
 
-eval_sequences:    # enhanced and measured (8 s: the tiny model runs at ~0.35 frames/s on 1 CPU core)
+eval_sequences:    # enhanced and measured (8 s: the tiny model runs at ~0.6 frames/s on 1 CPU core)
   eval_heavy: {recording: eval_heavy, start: 0, end: 8}
   eval_light: {recording: eval_light, start: 0, end: 8}
 

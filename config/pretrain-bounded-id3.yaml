@@ -10,6 +10,10 @@
 # 0.00 worst (5 frames: +0.60, 0.00), snow-free worst 0.06 % (0.05 %); tests/metrics/test_ood.py's
 # sets at floor 0.9: +2.40 / +0.87 dB, shift 0.06 | quarter +0.20 | snow-free 0.0061 %, where the
 # 5-frame weights (the figures below) had +2.12 / +0.62, 0.02 | +0.02 | 0.0069 %.
+# The demo at 3 frames (fresh make report, 2026-12-25), eval_heavy against none: inliers/pair
+#   100.8 (103.0), scene inliers 87.3 (87.7), keypoints/frame 480 (486), dense points 343,482
+#   (342,042), PSNR 27.45 (27.01), snow light removed 7.3 % (5 frames 2.3 %), changed off the snow
+#   0.091 % (5 frames 0.058 %; bar 0.1 %); eval_light's matches and dense points within 0.3 % of none.
 # 1000 steps, ~17 min on 2 threads; validation PSNR of the checkpoint average 36.56 dB (shipped 36.47).
 # Alignment stays sane: mean |offset| on a real SUBVO frame x5 is 0.6 px at full resolution
 # (0.1 / 0.4 / 0.8 px at 1/4, 1/2, cascade) in the average and at step 1000.
