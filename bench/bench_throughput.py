@@ -62,7 +62,8 @@ if job["what"] == "train":
     except ImportError:
         opt = torch.optim.Adam(model.parameters(), lr=1e-3)
     B, S = job["batch"], job["crop"]
-    x = torch.rand(B, 5, 3, S, S) * 2 - 1
+    T = getattr(getattr(model, "config", None), "frames", 5)  # the model's own window (5 before it had one)
+    x = torch.rand(B, T, 3, S, S) * 2 - 1
     y = torch.rand(B, 3, S, S) * 2 - 1
     def step():  # as train.loop's _step does it on the CPU
         loss = F.l1_loss(model(x).float(), y)
