@@ -69,7 +69,7 @@ def test_demo_snow_hurts_slam_and_the_model_does_no_harm(demo):
     # and the report does not flag the model (its bar: the clean twin's own share, at least 0.1 %)
     summary = json.loads((demo / "results" / "metrics" / "summary.json").read_text())
     assert harm_flags(method_table(summary["rows"]), ["bvimamba"]) == []
-    # the scene's own inliers (off the renderer's snow layer) within 3 % (measured 0.988x); issue
+    # the scene's own inliers (off the renderer's snow layer) within 3 % (measured 0.996x); issue
     # 14's "all inliers >= none" is the strict xfail below
     heavy, ours = rows[("eval_heavy", "none")], rows[("eval_heavy", "bvimamba")]
     assert ours["matches_inlier_scene_per_pair"] >= 0.97 * heavy["matches_inlier_scene_per_pair"]
