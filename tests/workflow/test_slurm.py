@@ -114,6 +114,20 @@ def runs(cluster, tmp_path_factory):
     planned = planned_jobs(on_slurm)
     out = snakemake(on_slurm, *PROFILE, "results/report.html", timeout=2400)
     run_output = out.stdout + out.stderr
+    # The local run renders its own recordings first. Their lossless files must equal the SLURM
+    # run's byte for byte. Their H.264 deliveries cannot: x264's macroblock-tree lookahead does
+    # not repeat run to run on frames this small (160x96: 10 encodes of the same 16 frames in one
+    # process gave up to 7 different streams; mbtree=0 gave one; the demo's 640x360 gave one in
+    # 20). So the local run takes the SLURM run's deliveries and everything after is compared.
+    sim = [f"{TINY['simulate']['out_dir']}/{name}/{f}" for name in TINY["simulate"]["recordings"]
+           for f in ("video.mkv", "clean.mkv", "poses.txt", "intrinsics.json", "snow.npz", "depth.npz",
+                     "video.mp4", "clean.mp4")]
+    snakemake(local, "-j2", *sim)
+    for path in sim:
+        if path.endswith(".mp4"):
+            shutil.copyfile(on_slurm / path, local / path)
+        else:
+            assert sha256(on_slurm / path) == sha256(local / path), path
     snakemake(local, "-j2", "results/report.html")
     return on_slurm, local, planned, run_output
 
