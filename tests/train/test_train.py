@@ -85,6 +85,24 @@ def test_resume_gives_the_uninterrupted_loss_curve(tmp_path):
     assert all(torch.equal(wa[k], wb[k]) for k in wa)
 
 
+def test_a_run_stopped_after_its_last_checkpoint_resumes_to_the_same_outputs(tmp_path):
+    """Killed after the last step's checkpoint but before model.pt: the rerun resumes at the last
+    step, trains nothing, and still writes the uninterrupted run's weights and final validation."""
+    full = tmp_path / "full"
+    s_full = train(SnowPairs(4), SnowPairs(2, seed=1), full, config(steps=3), progress=False)
+    part = tmp_path / "part"
+    train(SnowPairs(4), SnowPairs(2, seed=1), part, config(steps=3), progress=False)
+    os.remove(part / "model.pt")
+    os.remove(part / "summary.json")
+    s_part = train(SnowPairs(4), SnowPairs(2, seed=1), part, config(steps=3), resume=True, progress=False)
+    timing = {"train_seconds", "median_samples_per_s"}
+    assert {k: v for k, v in s_part.items() if k not in timing} == {k: v for k, v in s_full.items() if k not in timing}
+    assert "val_psnr" in s_part and "psnr_gain_db" in s_part
+    assert json.loads((part / "summary.json").read_text())["val_psnr"] == s_full["val_psnr"]
+    wa, wb = load_model(full / "model.pt").state_dict(), load_model(part / "model.pt").state_dict()
+    assert all(torch.equal(wa[k], wb[k]) for k in wa)
+
+
 def test_model_file_loads_without_the_training_config(tmp_path):
     train(SnowPairs(4, as_float=True), SnowPairs(2, seed=1, as_float=True), tmp_path, config(steps=3), progress=False)
     raw = torch.load(tmp_path / "model.pt", weights_only=True)

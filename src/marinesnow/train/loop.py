@@ -318,6 +318,10 @@ def train(train_ds, val_ds, out_dir: str | os.PathLike, cfg: TrainConfig, *, val
         if csv_log is not None:
             csv_log.close()
     elapsed = time.perf_counter() - t_start
+    if val_ds is not None and state is not None and not last_val and run.step >= total:
+        # resumed at its last step (stopped after its last checkpoint, before model.pt): the last
+        # validation, as the uninterrupted run made it, so its model.pt and summary.json are the same
+        last_val = _validate(run, cfg, val_ds, value_range, total, None, {})
     if rank == 0 and val_ds is not None and len(val_ds):
         last_val = {**last_val, "alignment_offsets": _alignment(run, val_ds, value_range)}
     return _finish(run, cfg, out, per_epoch, n, params, elapsed, rates, last_val)
@@ -343,9 +347,9 @@ def _validate(run: _Run, cfg: TrainConfig, val_ds, value_range, total: int, lv, 
         items = None if run.step == total else cfg.val_items
         result = evaluate(run.model, val_ds, value_range, run.device, items, run.amp_dtype)
         row.update({kk: f"{v:.6g}" for kk, v in result.items()})
-        log.info("step %d: loss %.4f; test split PSNR %.2f dB (snowy input %.2f), SSIM %.4f (%.4f)",
-                 run.step, lv.item(), result["val_psnr"], result["input_psnr"], result["val_ssim"],
-                 result["input_ssim"])
+        log.info("step %d: loss %s; test split PSNR %.2f dB (snowy input %.2f), SSIM %.4f (%.4f)",
+                 run.step, "-" if lv is None else f"{lv.item():.4f}", result["val_psnr"], result["input_psnr"],
+                 result["val_ssim"], result["input_ssim"])
     if run.world > 1:
         torch.distributed.barrier()
     return result
@@ -360,7 +364,7 @@ def _finish(run: _Run, cfg: TrainConfig, out: Path, per_epoch: int, n: int, para
         "processes": run.world, "train_seconds": elapsed,
         "median_samples_per_s": float(np.median(rates)) if rates else None, **last_val,
     }
-    if "val_psnr" in last_val:  # (a run resumed at its last step validates nothing)
+    if "val_psnr" in last_val:
         summary["psnr_gain_db"] = last_val["val_psnr"] - last_val["input_psnr"]
     if run.rank == 0:
         save_model(run.model, out / "model.pt",
