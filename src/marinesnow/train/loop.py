@@ -318,13 +318,22 @@ def train(train_ds, val_ds, out_dir: str | os.PathLike, cfg: TrainConfig, *, val
         if csv_log is not None:
             csv_log.close()
     elapsed = time.perf_counter() - t_start
-    if val_ds is not None and state is not None and not last_val and run.step >= total:
-        # resumed at its last step (stopped after its last checkpoint, before model.pt): the last
-        # validation, as the uninterrupted run made it, so its model.pt and summary.json are the same
-        last_val = _validate(run, cfg, val_ds, value_range, total, None, {})
-    if rank == 0 and val_ds is not None and len(val_ds):
-        last_val = {**last_val, "alignment_offsets": _alignment(run, val_ds, value_range)}
+    last_val = _final_figures(run, cfg, val_ds, value_range, total, state is not None, last_val)
     return _finish(run, cfg, out, per_epoch, n, params, elapsed, rates, last_val)
+
+
+def _final_figures(run: _Run, cfg: TrainConfig, val_ds, value_range, total: int, resumed: bool,
+                   last_val: dict) -> dict:
+    """The last validation and the alignment's offsets, for the summary. A run resumed at its last
+    step (stopped after its last checkpoint, before model.pt) trained and validated nothing: it
+    validates now, as the uninterrupted run did there, so its model.pt and summary.json are the same."""
+    if val_ds is None:
+        return last_val
+    if resumed and not last_val and run.step >= total:
+        last_val = _validate(run, cfg, val_ds, value_range, total, None, {})
+    if run.rank == 0 and len(val_ds):
+        last_val = {**last_val, "alignment_offsets": _alignment(run, val_ds, value_range)}
+    return last_val
 
 
 def _alignment(run: _Run, val_ds, value_range) -> dict:
