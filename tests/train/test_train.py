@@ -14,7 +14,7 @@ from marinesnow.errors import UserError
 from marinesnow.models.checkpoint import checkpoints, load_checkpoint, load_model, model_meta
 from marinesnow.train.config import TrainConfig
 from marinesnow.train.log import LOG_FIELDS, read_log
-from marinesnow.train.loop import adam, to_model_range, train
+from marinesnow.train.loop import adam, evaluate, to_model_range, train
 
 # the plain gated head (an alpha floor keeps the gate shut at first, and this overfits in 150 steps)
 MICRO = dict(depths=[1, 1], heads=[1, 1], embed_dim=8, num_feat=8, deformable_groups=2, extract_blocks=0,
@@ -146,7 +146,29 @@ def test_user_errors(tmp_path):
     assert (TrainConfig.from_dict({"steps": 3, "epochs": 2}).steps, TrainConfig.from_dict({"steps": 3}).epochs) == (3, None)
 
 
-def test_init_may_bound_the_offsets_of_unbounded_weights_and_nothing_else(tmp_path):
+def test_the_model_ships_at_its_ship_floor_validated_there(tmp_path):
+    """train.ship_floor: trained at floor 0, the last validation, summary and model.pt are of the
+    gate at the ship floor, on the very weights the same run without it leaves."""
+    val = SnowPairs(2, seed=1)
+    # lr 1e-2: after 4 steps the gate's alpha is 0.02-0.14 on the test items, half of it under 0.05
+    plain = train(SnowPairs(4), val, tmp_path / "plain", config(steps=4, lr=1e-2), progress=False)
+    s = train(SnowPairs(4), val, tmp_path / "ship", config(steps=4, lr=1e-2, ship_floor=0.05), progress=False)
+    a, b = load_model(tmp_path / "plain" / "model.pt"), load_model(tmp_path / "ship" / "model.pt")
+    assert (a.config.alpha_floor, b.config.alpha_floor, s["model_config"]["alpha_floor"]) == (0.0, 0.05, 0.05)
+    wa, wb = a.state_dict(), b.state_dict()
+    assert all(torch.equal(wa[k], wb[k]) for k in wa)  # the floor is not a weight: training ran at 0
+    assert s["val_psnr"] == evaluate(b, val)["val_psnr"] != plain["val_psnr"]
+    # resumed after its last checkpoint, the run ships the same file
+    (tmp_path / "ship" / "model.pt").unlink()
+    again = train(SnowPairs(4), val, tmp_path / "ship", config(steps=4, lr=1e-2, ship_floor=0.05), resume=True,
+                  progress=False)
+    assert again["val_psnr"] == s["val_psnr"] and load_model(tmp_path / "ship" / "model.pt").config.alpha_floor == 0.05
+    for bad, model in [(1.0, MICRO), ("0.9", MICRO), (0.5, {**MICRO, "head": "image"})]:
+        with pytest.raises(UserError, match="ship_floor"):
+            TrainConfig.from_dict({**config().to_dict(), "ship_floor": bad, "model": model})
+
+
+def test_init_may_bound_the_offsets_of_unbounded_weights_or_move_the_floor_and_nothing_else(tmp_path):
     train(SnowPairs(4), None, tmp_path / "a", config(steps=2), progress=False)
     init = tmp_path / "a" / "model.pt"
     bounded = config(steps=1, lr=1e-9, init=str(init), model={**MICRO, "offset_bound": 10.0})
@@ -155,6 +177,11 @@ def test_init_may_bound_the_offsets_of_unbounded_weights_and_nothing_else(tmp_pa
     assert b.config.offset_bound == 10.0 and a.config.offset_bound == 0.0
     wa, wb = a.state_dict(), b.state_dict()
     assert max((wa[k] - wb[k]).abs().max().item() for k in wa) < 1e-6  # started from those weights
+    # the gate's floor is an inference knob on the same weights: fine-tuned at another one
+    train(SnowPairs(4), None, tmp_path / "f", config(steps=1, init=str(tmp_path / "b" / "model.pt"),
+                                                     model={**MICRO, "offset_bound": 10.0, "alpha_floor": 0.5}),
+          progress=False)
+    assert load_model(tmp_path / "f" / "model.pt").config.alpha_floor == 0.5
     for i, model in enumerate([{**MICRO, "num_feat": 16}, MICRO]):  # another shape; the bound dropped
         with pytest.raises(UserError, match="holds a"):
             train(SnowPairs(4), None, tmp_path / f"c{i}", config(steps=1, init=str(tmp_path / "b" / "model.pt")

@@ -635,6 +635,17 @@ properties:
         description: >
           weights to start from (fine-tuning): a model file, or 'shipped' for the shipped
           pre-trained weights of the preset (resources/weights/<preset>.pt); null - from scratch
+      ship_floor:
+        type: ["number", "null"]
+        minimum: 0
+        exclusiveMaximum: 1
+        default: null
+        description: >
+          the gate floor model.pt ships with (a gated model's model.alpha_floor, an inference
+          knob on the same weights), set at the last step and validated there: train at a low
+          floor so that the alpha learns below it, ship at a high one so that the gate acts only
+          where it is sure (how the shipped weights were made: config/pretrain-bounded-id3.yaml's
+          pretrain.alpha_floor); null - ship the training floor
       loss:
         type: object
         default: {}

@@ -37,6 +37,7 @@ class TrainConfig:
     preset: str = _TRAIN["preset"]
     model: dict = field(default_factory=lambda: dict(_TRAIN["model"]))
     init: str | None = _TRAIN["init"]
+    ship_floor: float | None = _TRAIN["ship_floor"]
     loss: dict = field(default_factory=lambda: dict(_LOSS))
     colour: dict = field(default_factory=lambda: dict(_COLOUR))
     snow: dict = field(default_factory=lambda: {**_SNOW, "gain": list(_SNOW["gain"])})
@@ -108,7 +109,10 @@ class TrainConfig:
         cfg = cls(**d)
         if (cfg.steps is None) == (cfg.epochs is None):
             raise UserError(where, "give exactly one of 'steps' and 'epochs'")
-        model_config(cfg.preset, cfg.model, where=f"{where}.preset/model")  # fails early if bad
+        mc = model_config(cfg.preset, cfg.model, where=f"{where}.preset/model")  # fails early if bad
+        if cfg.ship_floor is not None and not (type(cfg.ship_floor) in (int, float) and 0 <= cfg.ship_floor < 1
+                                               and mc.head == "gated"):
+            raise UserError(f"{where}.ship_floor", f"must be in [0, 1) on a gated model, got {cfg.ship_floor!r}")
         return cfg
 
     def to_dict(self) -> dict:

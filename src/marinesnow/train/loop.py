@@ -191,14 +191,18 @@ def _load_init(model: BVIMamba, path: Path) -> None:
     init = load_model(path)
     # the offset bound changes no weight's shape: a run may bound the alignment of weights
     # trained without it (how a diverged DCN is reined in), never free a bounded one
+    # nor does the gate's floor, an inference knob (train.ship_floor): weights shipped at 0.9 may
+    # be fine-tuned at a lower floor that lets the alpha learn below it
     bound = model.config.offset_bound if model.config.offset_bound > 0 else init.config.offset_bound
-    if replace(init.config, offset_bound=bound) != model.config:
+    if replace(init.config, offset_bound=bound, alpha_floor=model.config.alpha_floor) != model.config:
         raise UserError(path, f"holds a {init.config} model, not the configured {model.config}; "
                               "set train.preset/model to match or drop train.init")
     model.load_state_dict(init.state_dict())
     log.info("starting from %s", path)
     if init.config.offset_bound != model.config.offset_bound:
         log.info("alignment offsets bounded to %g px (the init's: %g)", model.config.offset_bound, init.config.offset_bound)
+    if init.config.alpha_floor != model.config.alpha_floor:
+        log.info("the gate's floor %g (the init's: %g)", model.config.alpha_floor, init.config.alpha_floor)
 
 
 def _step(run: _Run, frames, clean, value_range, loss_cfg: dict) -> torch.Tensor:
@@ -300,6 +304,8 @@ def train(train_ds, val_ds, out_dir: str | os.PathLike, cfg: TrainConfig, *, val
                 rates.append(rate)
                 row = {"step": run.step, "epoch": epoch, "loss": f"{lv.item():.8g}",
                        "lr": f"{run.opt.param_groups[0]['lr']:.6g}", "samples_per_s": f"{rate:.4g}"}
+                if run.step == total:
+                    _ship_floor(run, cfg)
                 if val_ds is not None and ((cfg.val_every and run.step % cfg.val_every == 0) or run.step == total):
                     last_val = _validate(run, cfg, val_ds, value_range, total, lv, row) or last_val
                     t0 = time.perf_counter()  # validation is not training time
@@ -327,6 +333,7 @@ def _final_figures(run: _Run, cfg: TrainConfig, val_ds, value_range, total: int,
     """The last validation and the alignment's offsets, for the summary. A run resumed at its last
     step (stopped after its last checkpoint, before model.pt) trained and validated nothing: it
     validates now, as the uninterrupted run did there, so its model.pt and summary.json are the same."""
+    _ship_floor(run, cfg)
     if val_ds is None:
         return last_val
     if resumed and not last_val and run.step >= total:
@@ -334,6 +341,14 @@ def _final_figures(run: _Run, cfg: TrainConfig, val_ds, value_range, total: int,
     if run.rank == 0 and len(val_ds):
         last_val = {**last_val, "alignment_offsets": _alignment(run, val_ds, value_range)}
     return last_val
+
+
+def _ship_floor(run: _Run, cfg: TrainConfig) -> None:
+    """At the last step, the gate floor that ``model.pt`` ships with (``train.ship_floor``): the
+    last validation, the summary and ``model.pt`` are all of the model as it ships."""
+    if cfg.ship_floor is not None and run.model.config.alpha_floor != cfg.ship_floor:
+        log.info("the gate's floor: %g in training, %g as it ships", run.model.config.alpha_floor, cfg.ship_floor)
+        run.model.config = replace(run.model.config, alpha_floor=float(cfg.ship_floor))
 
 
 def _alignment(run: _Run, val_ds, value_range) -> dict:
@@ -368,7 +383,7 @@ def _finish(run: _Run, cfg: TrainConfig, out: Path, per_epoch: int, n: int, para
             rates: list[float], last_val: dict) -> dict:
     """The run's summary; rank 0 writes ``model.pt`` and ``summary.json``."""
     summary = {
-        "preset": cfg.preset, "model_config": model_config(cfg.preset, cfg.model).to_dict(), "parameters": params,
+        "preset": cfg.preset, "model_config": run.model.config.to_dict(), "parameters": params,
         "steps": run.step, "epochs": run.step / per_epoch, "training_pairs": n, "device": str(run.device),
         "processes": run.world, "train_seconds": elapsed,
         "median_samples_per_s": float(np.median(rates)) if rates else None, **last_val,
