@@ -304,8 +304,6 @@ def train(train_ds, val_ds, out_dir: str | os.PathLike, cfg: TrainConfig, *, val
                 rates.append(rate)
                 row = {"step": run.step, "epoch": epoch, "loss": f"{lv.item():.8g}",
                        "lr": f"{run.opt.param_groups[0]['lr']:.6g}", "samples_per_s": f"{rate:.4g}"}
-                if run.step == total:
-                    _ship_floor(run, cfg)
                 if val_ds is not None and ((cfg.val_every and run.step % cfg.val_every == 0) or run.step == total):
                     last_val = _validate(run, cfg, val_ds, value_range, total, lv, row) or last_val
                     t0 = time.perf_counter()  # validation is not training time
@@ -364,7 +362,10 @@ def _alignment(run: _Run, val_ds, value_range) -> dict:
 
 
 def _validate(run: _Run, cfg: TrainConfig, val_ds, value_range, total: int, lv, row: dict) -> dict:
-    """Validate on rank 0 (into ``row``); every rank waits for it."""
+    """Validate on rank 0 (into ``row``); every rank waits for it. The last validation is of the
+    model as it ships (:func:`_ship_floor`)."""
+    if run.step == total:
+        _ship_floor(run, cfg)
     result = {}
     if run.rank == 0:
         # intermediate validations may use a subset; the last one uses all of it
