@@ -134,9 +134,14 @@ train:
   lr: 0.0001                 # a fine-tune: the shipped weights' own stage-2 rate
   # the shipped weights' model (init: shipped needs the same): 3 input frames (the paper's 5 cost
   # 1.8x the time on a CPU and generalised no better: config/pretrain.yaml), fixed snow cues for
-  # the alpha, a gate that may only darken (snow is added light) and acts only where its alpha is
-  # over 0.9, alignment offsets bounded to 10 px (config/pretrain-bounded-id3.yaml)
-  model: {frames: 3, snow_cues: true, darken_only: true, alpha_floor: 0.9, offset_bound: 10.0}
+  # the alpha, a gate that may only darken (snow is added light), alignment offsets bounded to
+  # 10 px (config/pretrain-bounded-id3.yaml); and, as those weights were made, a gate trained at
+  # an alpha floor of 0.5 and shipped at 0.9 (acting only where its alpha is over 0.9). Against
+  # training at 0.9, side by side on one render (eval_heavy, none 101.7 inliers/pair): inliers
+  # 100.6 vs 99.1, scene inliers 86.5 vs 85.8 (none 86.5), pixels changed off the snow 0.055 %
+  # vs 0.092 % (eval_light 0.050 vs 0.070 %), at the cost of less snow removed (5.4 vs 7.4 %)
+  model: {frames: 3, snow_cues: true, darken_only: true, alpha_floor: 0.5, offset_bound: 10.0}
+  ship_floor: 0.9
   loss: {kind: harmless, alpha_pos_weight: 3}   # L1 plus identity off the snow (train.loss)
   val_every: 100
   val_items: 16              # intermediate validations on 16 test pairs; the last one on all

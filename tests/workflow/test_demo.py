@@ -64,12 +64,12 @@ def test_demo_snow_hurts_slam_and_the_model_does_no_harm(demo):
         base, ours = rows[(seq, "none")], rows[(seq, "bvimamba")]
         assert ours["colour_shift_off_snow"] <= 2.0, seq
         assert ours["warp_error"] <= 1.02 * base["warp_error"], seq
-    # the absolute 0.1 % (measured 0.070 % on eval_light; eval_heavy's has its own test below)
+    # the absolute 0.1 % (measured 0.050 % on eval_light; eval_heavy's has its own test below)
     assert rows[("eval_light", "bvimamba")]["changed_off_snow"] <= HARM_CHANGED_SHARE
     # and the report does not flag the model (its bar: the clean twin's own share, at least 0.1 %)
     summary = json.loads((demo / "results" / "metrics" / "summary.json").read_text())
     assert harm_flags(method_table(summary["rows"]), ["bvimamba"]) == []
-    # the scene's own inliers (off the renderer's snow layer) within 3 % (measured 0.996x); issue
+    # the scene's own inliers (off the renderer's snow layer) within 3 % (measured 0.9994x); issue
     # 14's "all inliers >= none" is the strict xfail below
     heavy, ours = rows[("eval_heavy", "none")], rows[("eval_heavy", "bvimamba")]
     assert ours["matches_inlier_scene_per_pair"] >= 0.97 * heavy["matches_inlier_scene_per_pair"]
@@ -78,10 +78,11 @@ def test_demo_snow_hurts_slam_and_the_model_does_no_harm(demo):
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "issue 14's bar, open: the shipped weights fine-tuned by the demo get 100.8 inliers per pair on "
-    "eval_heavy against 103.0 for no enhancement (measured 2026-12-25, 3 frames; 101.8 at 5 frames); "
-    "scene inliers 87.3 vs 87.7, and a remover that pastes the clean twin into the renderer's snow "
-    "region gets 101.1 (bench/bench_slam_ceiling.py)"))
+    "issue 14's bar, open: the shipped weights fine-tuned by the demo (trained at gate floor 0.5, "
+    "shipped at 0.9) get 100.6 inliers per pair on eval_heavy against 101.7 for no enhancement "
+    "(measured 2026-12-25, 3 frames; fine-tuned at floor 0.9, 99.1 on the same render); scene "
+    "inliers 86.5 vs 86.5, and a remover that pastes the clean twin into the renderer's snow "
+    "region gets 101.1 on an earlier render (bench/bench_slam_ceiling.py)"))
 def test_demo_model_keeps_every_inlier_on_eval_heavy(demo):
     rows = _rows(demo)
     assert rows[("eval_heavy", "bvimamba")]["matches_inlier_per_pair"] >= rows[("eval_heavy", "none")][
@@ -89,7 +90,8 @@ def test_demo_model_keeps_every_inlier_on_eval_heavy(demo):
 
 
 def test_demo_model_changes_at_most_a_thousandth_off_the_snow_on_eval_heavy(demo):
-    """Issue 14's absolute harm bar (measured 0.091 %; 0.058 % at 5 frames; the weights before the bounded alignment, 0.24 %)."""
+    """Issue 14's absolute harm bar (measured 0.055 %; fine-tuned at floor 0.9, 0.092 %; the weights
+    before the bounded alignment, 0.24 %)."""
     assert _rows(demo)[("eval_heavy", "bvimamba")]["changed_off_snow"] <= HARM_CHANGED_SHARE
 
 
