@@ -183,6 +183,24 @@ def test_cloud_accuracy_completeness_equals_brute_force_at_any_thread_count(thre
     assert res["completeness"] == pytest.approx(np.mean(d.min(axis=0) <= tol), abs=1e-12)
 
 
+def test_cloud_accuracy_completeness_equals_brute_force_off_a_surface():
+    """The demo's regime: a reference sampled on a wavy surface (many leaves of the trees) and a
+    cloud on it, near it and far off it (past the cap), so both searches and the clip are used."""
+    rng = np.random.default_rng(7)
+    xy = rng.uniform(0, 1, (3000, 2))
+    ref = np.c_[xy, 0.05 * np.sin(6 * xy[:, 0]) * np.cos(4 * xy[:, 1])]
+    pts = ref[rng.choice(len(ref), 900)] + rng.normal(0, 1, (900, 3)) * rng.choice([0.002, 0.03, 0.5], (900, 1))
+    tol, cap = 0.01, 20.0
+    d = np.sqrt(((pts[:, None, :] - ref[None, :, :]) ** 2).sum(-1))
+    acc = np.minimum(d.min(axis=1), cap * tol)
+    assert 0.2 < np.mean(acc <= tol) < 0.8 and np.mean(acc == cap * tol) > 0.1  # every branch is taken
+    res = gt.cloud_accuracy_completeness(pts, ref, tol, cap=cap)
+    assert res["accuracy_mean"] == pytest.approx(acc.mean(), abs=1e-12)
+    assert res["accuracy_median"] == pytest.approx(np.median(acc), abs=1e-12)
+    assert res["precision"] == pytest.approx(np.mean(acc <= tol), abs=1e-12)
+    assert res["completeness"] == pytest.approx(np.mean(d.min(axis=0) <= tol), abs=1e-12)
+
+
 def test_depth_agreement_and_backprojection_round_trip():
     K = np.array([[100.0, 0, 31.5], [0, 100.0, 23.5], [0, 0, 1]])
     pose = np.eye(4)

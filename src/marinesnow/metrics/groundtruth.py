@@ -227,18 +227,28 @@ def cloud_accuracy_completeness(points: np.ndarray, reference: np.ndarray, toler
     (Knapitsch et al. 2017, Tanks and Temples). Units are the reference's. Distances are
     searched up to ``cap`` × ``tolerance`` and clipped there (the mean is a truncated mean):
     a nearest-neighbour search for points far from every reference point (water, stray
-    outliers) is what made an unbounded search take 10× longer. ``threads``: the searches'
-    workers, the job's cores (scipy's ``workers=-1`` would take every core of the machine
-    beside the other jobs); the figures do not depend on it.
+    outliers) is what made an unbounded search take 10× longer. The points within ``tolerance``
+    (most of them) are searched first with that small bound, the rest up to the cap; and the trees
+    hold 64 points a leaf (scipy's 16 made the capped search of the points off a surface-like
+    reference 3× slower: 8.9 s against 2.8 s for a demo cloud of 342 k points against 461 k).
+    Neither changes a distance. ``threads``: the searches' workers, the job's cores (scipy's
+    ``workers=-1`` would take every core of the machine beside the other jobs); the figures do
+    not depend on it.
     """
     from scipy.spatial import cKDTree
 
     if len(points) == 0 or len(reference) == 0:
         return {"accuracy_mean": float("nan"), "accuracy_median": float("nan"), "precision": 0.0,
                 "completeness": 0.0, "fscore": 0.0, "tolerance": float(tolerance)}
-    bound = cap * tolerance
-    d_acc, _ = cKDTree(reference).query(points, k=1, workers=max(1, int(threads)), distance_upper_bound=bound)
-    d_com, _ = cKDTree(points).query(reference, k=1, workers=max(1, int(threads)), distance_upper_bound=tolerance * 1.0001)
+    points, reference = np.asarray(points), np.asarray(reference)
+    bound, workers, leaf = cap * tolerance, max(1, int(threads)), 64
+    tree = cKDTree(reference, leafsize=leaf)
+    d_acc, _ = tree.query(points, k=1, workers=workers, distance_upper_bound=tolerance * 1.0001)
+    far = ~(d_acc <= tolerance)  # no reference point within tolerance: search again up to the cap
+    if far.any():
+        d_acc[far] = tree.query(points[far], k=1, workers=workers, distance_upper_bound=bound)[0]
+    d_com, _ = cKDTree(points, leafsize=leaf).query(reference, k=1, workers=workers,
+                                                    distance_upper_bound=tolerance * 1.0001)
     d_acc = np.minimum(d_acc, bound)
     prec = float(np.mean(d_acc <= tolerance))
     rec = float(np.mean(d_com <= tolerance))
