@@ -29,7 +29,13 @@ if [ ! -x .venv/bin/python ]; then
   echo "bootstrap: creating .venv with $("$PYTHON" --version)"
   "$PYTHON" -m venv .venv
 fi
-.venv/bin/python -m pip install -q --disable-pip-version-check -r requirements.lock
+# pip byte-compiles what it installs one file at a time (about 50 s of a 2-minute set-up here);
+# compileall does it on every core instead (the lock on 2 cores: 124, 127 s -> 98, 108 s). It exits 1
+# for the few files in the wheels that are not Python 3.11 (torch's py312 test helpers), which
+# pip skips the same way, so its status is not the set-up's.
+.venv/bin/python -m pip install -q --disable-pip-version-check --no-compile -r requirements.lock
+.venv/bin/python -m compileall -q -j 0 "$(.venv/bin/python -c 'import sysconfig; print(sysconfig.get_path("purelib"))')" \
+  >/dev/null 2>&1 || true
 .venv/bin/python -m pip install -q --disable-pip-version-check --no-deps --no-build-isolation -e .
 touch .venv/.installed
 echo "bootstrap: .venv ready"
