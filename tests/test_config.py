@@ -113,7 +113,7 @@ def test_heavier_snow_is_part_of_a_runs_identity_and_the_default_keeps_old_finge
 
     base = TrainConfig()
     # the fingerprint as it was computed before dataset.augment.snow existed
-    ident = {k: base.to_dict()[k] for k in TrainConfig.IDENTITY if k != "snow"}
+    ident = {k: base.to_dict()[k] for k in TrainConfig.IDENTITY if k not in ("snow", "codec")}
     old = hashlib.sha256(json.dumps({"train": ident, "data": "x"}, sort_keys=True).encode()).hexdigest()[:16]
     assert base.fingerprint("x") == old == TrainConfig.from_dict({"snow": {"gain": [1, 1]}}).fingerprint("x")
     heavy = TrainConfig.from_dict({"snow": {"layers": 2}})
@@ -121,9 +121,22 @@ def test_heavier_snow_is_part_of_a_runs_identity_and_the_default_keeps_old_finge
     assert heavy.fingerprint("x") != old
     assert TrainConfig.from_dict({"snow": {"gain": [1, 2]}}).fingerprint("x") not in (old, heavy.fingerprint("x"))
     # heavier snow as it was fingerprinted before the hard negatives (snow.free, snow.overlay) existed
-    ident = {k: heavy.to_dict()[k] for k in TrainConfig.IDENTITY}
+    ident = {k: heavy.to_dict()[k] for k in TrainConfig.IDENTITY if k != "codec"}  # nor the codec
     ident["snow"] = {"gain": [1.0, 1.0], "layers": 2, "floor": 8}
     before = hashlib.sha256(json.dumps({"train": ident, "data": "x"}, sort_keys=True).encode()).hexdigest()[:16]
     assert heavy.fingerprint("x") == before
     hard = [TrainConfig.from_dict({"snow": {"layers": 2, k: 0.25}}).fingerprint("x") for k in ("free", "overlay")]
     assert len({before, *hard}) == 3
+
+
+def test_the_codec_augmentation_is_part_of_a_runs_identity_only_when_it_is_on():
+    base = TrainConfig()
+    assert base.codec == {"share": 0.0, "crf": [18, 28], "dilate": 4}
+    # off: the fingerprint of runs from before the key, whatever its other settings
+    assert TrainConfig.from_dict({"codec": {"crf": [20, 20]}}).fingerprint("x") == base.fingerprint("x")
+    on = TrainConfig.from_config({"dataset": {"augment": {"codec": {"share": 0.5}}}})
+    assert on.codec == {"share": 0.5, "crf": [18, 28], "dilate": 4}
+    other = TrainConfig.from_dict({"codec": {"share": 0.5, "dilate": 2}})
+    assert len({base.fingerprint("x"), on.fingerprint("x"), other.fingerprint("x")}) == 3
+    with pytest.raises(UserError, match=r"dataset\.augment\.codec"):
+        TrainConfig.from_config({"dataset": {"augment": {"codec": {"crf": [18, 60]}}}})

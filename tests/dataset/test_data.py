@@ -9,6 +9,7 @@ import pyarrow.parquet as pq
 import pytest
 import torch
 
+from marinesnow.dataset.codec import h264_roundtrip
 from marinesnow.dataset.compose import ClipMeta, compose_pair
 from marinesnow.dataset.manifest import DatasetSpec, build_manifest
 from marinesnow.dataset.pairs import PairDataset
@@ -275,3 +276,51 @@ def test_an_overlay_timecode_counts_frames_and_carries_over():
         h2, m2, s2, f2 = (int(v) for v in o.lines(t)[0].split(":"))
         assert (((h2 * 60 + m2) * 60 + s2) * FPS + f2) % (24 * 3600 * FPS) == (total + t) % (24 * 3600 * FPS)
         assert 0 <= f2 < FPS and 0 <= s2 < 60 and 0 <= m2 < 60
+
+
+def test_codec_items_are_the_plain_items_through_h264_and_their_clean_window_likewise(world):
+    tmp, clean, masks = world
+    rng = np.random.default_rng(1)  # flakes on 2 % of the pixels, as snow is: not noise everywhere
+    sparse = {k: v * (rng.random(v.shape[:-1]) < 0.02)[..., None].astype(np.int16) for k, v in masks.items()}
+
+    def make(world, **kw):
+        return PairDataset(tmp / "manifest.parquet", tmp / "sequences.parquet", clean, sparse, **kw)
+
+    kw = dict(split="train", frames=3, crop=24, seed=4)
+    plain, zero = make(world, **kw), make_zero_snow(world, frames=3, crop=24, seed=4)
+    coded = make(world, **kw, codec={"share": 0.5, "crf": [20, 26], "dilate": 2})
+    kinds, crfs = [], set()
+    for i in range(0, len(plain), 3):
+        (s0, t0), (s1, t1) = plain.frames_of(i), coded.frames_of(i)
+        crf = coded._crf(i)
+        if crf is None:
+            kinds.append("plain")
+            assert np.array_equal(s0, s1) and np.array_equal(t0, t1)
+            continue
+        kinds.append("coded")
+        crfs.add(crf)
+        assert 20 <= crf <= 26
+        assert np.array_equal(s1, h264_roundtrip(s0, crf))
+        clean_window = zero.frames_of(i)[0]  # no snow: the item's clean frames
+        assert np.array_equal(clean_window[1], t0)
+        # the target: the coded clean centre within 2 px of a pixel whose snow is over 10 levels,
+        # the coded input elsewhere (slowly: the distance of every pixel to every snow pixel)
+        snow = np.argwhere(np.abs(s0[1].astype(int) - t0).max(-1) > 10)
+        yy, xx = np.mgrid[0:t0.shape[0], 0:t0.shape[1]]
+        near = np.zeros(t0.shape[:2], bool)
+        for y, x in snow:
+            near |= (np.abs(yy - y) <= 2) & (np.abs(xx - x) <= 2)
+        assert 0 < near.mean() < 1
+        want = np.where(near[..., None], h264_roundtrip(clean_window, crf)[1], s1[1])
+        assert np.array_equal(t1, want)
+    assert 0.25 < kinds.count("coded") / len(kinds) < 0.75 and len(crfs) > 1
+    # a snow-free item through the codec: its input centre is its target exactly
+    free = make(world, **kw, snow={"free": 1.0}, codec={"share": 1.0})
+    s, t = free.frames_of(5)
+    assert np.array_equal(s[1], t) and free._crf(5) is not None
+    # test items never go through it
+    test = make(world, split="test", frames=3, codec={"share": 1.0})
+    assert all(np.array_equal(a, b) for a, b in zip(test.frames_of(2), make(world, split="test", frames=3).frames_of(2)))
+    for bad in ({"share": 2.0}, {"share": 0.5, "crf": [30, 20]}, {"share": 0.5, "crf": [20, 60]}, {"dilate": -1}):
+        with pytest.raises(ValueError, match="codec"):
+            make(world, split="train", codec=bad)

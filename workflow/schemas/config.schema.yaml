@@ -601,6 +601,28 @@ properties:
               floor: {type: number, minimum: 0, maximum: 64, default: 8, description: "grey levels of the layer that the gain leaves alone (the masks' sensor noise); the gain scales the contrast above it"}
               free: {type: number, minimum: 0, maximum: 1, default: 0.0, description: "share of training items with no snow at all (input = target): hard negatives that teach the model to leave a frame without snow as it is"}
               overlay: {type: number, minimum: 0, maximum: 1, default: 0.0, description: "share of training items with burnt-in text (a timecode whose frame digits change every frame, a depth and heading line) in both the input frames and the target: bright, thin, transient and not snow (dataset/overlay.py)"}
+          codec:
+            type: object
+            default: {}
+            additionalProperties: false
+            description: >
+              the delivery codec (training items only, dataset/codec.py): a share of items goes
+              through H.264 (libx264, yuv420p) at a CRF drawn per item, the composed snowy window
+              as the input and, at the same settings, the clean window, whose centre is the target
+              within `dilate` pixels of the snow (elsewhere the target is the coded input itself).
+              Footage reaches a user compressed, and the codec smears thin flakes into their blocks
+              and loses their colour to 4:2:0; pairs composed after decoding never show snow that
+              way
+            properties:
+              share: {type: number, minimum: 0, maximum: 1, default: 0.0, description: "share of training items through the codec (0: none)"}
+              crf:
+                type: array
+                items: {type: integer, minimum: 0, maximum: 51}
+                minItems: 2
+                maxItems: 2
+                default: [18, 28]
+                description: "[low, high]: the x264 constant rate factor, drawn uniformly per item (23 is x264's default and the demo's delivery)"
+              dilate: {type: integer, minimum: 0, maximum: 16, default: 4, description: "pixels around the composed snow (over 10 grey levels) where the target is the coded clean frame: the codec smears a flake over its 4x4 or 8x8 block"}
       test_crop:
         type: [integer, "null"]
         minimum: 8

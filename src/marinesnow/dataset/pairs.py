@@ -14,7 +14,10 @@ drawn from
 ``SeedSequence([seed, epoch, i])`` (so workers and reruns agree; call :meth:`set_epoch`);
 ``snow`` can make the snow heavier and add hard negatives: a share of items with no snow
 (``free``) and a share with burnt-in text in input and target alike (``overlay``,
-:mod:`marinesnow.dataset.overlay`);
+:mod:`marinesnow.dataset.overlay`); ``codec`` passes a share of items through H.264 at a CRF drawn
+per item (:mod:`marinesnow.dataset.codec`): the snowy window, and the clean window at the same
+settings for the target near the snow (:func:`codec_target`), so the pair is a delivery with and
+without its snow;
 test items are deterministic: the centre crop, or the whole patch if ``crop`` is None.
 
 Frames come from memory-mapped stores (:mod:`marinesnow.store`): only the cropped windows of
@@ -32,6 +35,7 @@ import pyarrow.parquet as pq
 import torch
 
 from ..errors import UserError
+from .codec import h264_roundtrip
 from .compose import add_snow, mask_frame_index
 from .overlay import Overlay, burn, overlay_spec
 from .store import open_store
@@ -48,7 +52,7 @@ class PairDataset(torch.utils.data.Dataset):
     def __init__(self, pairs, sequences, clean: Mapping[str, np.ndarray], masks: Mapping[str, np.ndarray], *,
                  split: str = "train", frames: int = 5, crop: int | None = None, hflip: bool = False,
                  vflip: bool = False, train: bool | None = None, seed: int = 0, colour: dict | None = None,
-                 snow: dict | None = None):
+                 snow: dict | None = None, codec: dict | None = None):
         if frames < 1 or frames % 2 == 0:
             raise ValueError(f"frames must be odd and >= 1, got {frames}")
         pairs = pq.read_table(pairs) if isinstance(pairs, (str, Path)) else pairs
@@ -82,6 +86,13 @@ class PairDataset(torch.utils.data.Dataset):
         if not (0 <= free <= 1 and 0 <= overlay <= 1):
             raise ValueError(f"snow needs free and overlay shares in [0, 1], got {snow!r}")
         self.free, self.overlay = (free, overlay) if self.train else (0.0, 0.0)
+        # the delivery codec, training items only: a share of items through H.264 at a CRF in [low, high]
+        share, crf = float((codec or {}).get("share", 0.0)), tuple(int(c) for c in (codec or {}).get("crf", (23, 23)))
+        reach = int((codec or {}).get("dilate", 4))
+        if not 0 <= share <= 1 or len(crf) != 2 or not 0 <= crf[0] <= crf[1] <= 51 or reach < 0:
+            raise ValueError(f"codec needs a share in [0, 1], crf [low, high] with 0 <= low <= high <= 51 and "
+                             f"dilate >= 0, got {codec!r}")
+        self.codec = (share, crf, reach) if self.train and share > 0 else None
         self.seed, self.epoch = seed, 0
         self._store_paths = None
 
@@ -153,19 +164,34 @@ class PairDataset(torch.utils.data.Dataset):
         lut = colour_lut(self._rng(i, 2), self.colour) if self.colour else None
         no_snow, text = self._hard_negative(i, cw, ch)
         snowy = np.empty((len(js), ch, cw, 3), np.uint8)
+        crf = self._crf(i)
+        srcs = np.empty_like(snowy) if crf is not None else None
         layer = self._snow_layer(i, mask, mts, cx, cy, cw, ch) if self.snow and not no_snow else None
         for k, (jj, mt) in enumerate(zip(js, mts)):
             src = _recolour(clean[q["clean_start"] + jj, y0:y0 + ch, x0:x0 + cw], lut)
             if text is not None:  # a copy: the store is a read-only memory map
                 src = burn(np.array(src), text, k - self.radius)
+            if srcs is not None:
+                srcs[k] = src
             if no_snow:
                 snowy[k] = src
             else:
                 add_snow(src, mask[mt, cy:cy + ch, cx:cx + cw] if layer is None else layer[k], out=snowy[k])
+        if crf is not None:  # the window's centre is frame j (js[radius] == j): its clean frame is the target's
+            coded = h264_roundtrip(snowy, crf)
+            return coded, codec_target(coded[self.radius], h264_roundtrip(srcs, crf)[self.radius],
+                                       snowy[self.radius], srcs[self.radius], self.codec[2])
         target = np.array(_recolour(clean[q["clean_start"] + j, y0:y0 + ch, x0:x0 + cw], lut))
         if text is not None:
             burn(target, text, 0)
         return snowy, target
+
+    def _crf(self, i: int) -> int | None:
+        """Item ``i``'s H.264 CRF if it goes through the codec (``codec.share``), else None."""
+        if self.codec is None:
+            return None
+        (share, (lo, hi), _), rng = self.codec, self._rng(i, 6)
+        return int(rng.integers(lo, hi + 1)) if rng.random() < share else None
 
     def _hard_negative(self, i: int, cw: int, ch: int) -> tuple[bool, Overlay | None]:
         """Whether item ``i`` goes without snow (``snow.free``) and its burnt-in overlay, if any
@@ -217,6 +243,32 @@ class PairDataset(torch.utils.data.Dataset):
                 s, t = s.flip(dims), t.flip([d - 1 for d in dims])
         return (s.permute(0, 3, 1, 2).to(torch.float32).div_(255),
                 t.permute(2, 0, 1).to(torch.float32).div_(255))
+
+
+#: grey levels of the composed snow layer above which a pixel is snow for :func:`codec_target`
+#: (``train.loss.snow_threshold``'s default)
+CODEC_SNOW_LEVELS = 10
+
+
+def codec_target(coded_snowy: np.ndarray, coded_clean: np.ndarray, snowy: np.ndarray, clean: np.ndarray,
+                 reach: int) -> np.ndarray:
+    """The target of a codec item: the coded snowy centre itself, except within ``reach`` pixels
+    of the composed snow (``|snowy − clean|`` over :data:`CODEC_SNOW_LEVELS` in some channel,
+    before the codec), where it is the coded clean centre.
+
+    Not the coded clean centre everywhere: one flake changes the encoder's predictions and
+    quantisation far from itself (intra prediction, motion compensation), so the two codings of
+    a demo window differ by 3.2 grey levels on average off the snow, and more than 10 levels on
+    pixels of which only half lie within 4 px of a flake. That difference is not snow, the model
+    cannot predict it, and a target carrying it teaches the model to change the scene. Within
+    ``reach`` of the snow (the codec's 4x4 and 8x8 blocks smear a flake over its block) the snow
+    as the codec left it is what is removed."""
+    import cv2
+
+    near = (np.abs(snowy.astype(np.int16) - clean).max(axis=-1) > CODEC_SNOW_LEVELS).astype(np.uint8)
+    if reach > 0:
+        near = cv2.dilate(near, np.ones((2 * reach + 1, 2 * reach + 1), np.uint8))
+    return np.where(near[..., None] > 0, coded_clean, coded_snowy)
 
 
 def colour_lut(rng: np.random.Generator, cfg: dict) -> np.ndarray:

@@ -21,6 +21,7 @@ _AUGMENT = defaults_of(sub_schema("dataset", "augment"))
 _LOSS = defaults_of(sub_schema("train", "loss"))
 _COLOUR = defaults_of(sub_schema("dataset", "augment", "colour"))
 _SNOW = defaults_of(sub_schema("dataset", "augment", "snow"))
+_CODEC = defaults_of(sub_schema("dataset", "augment", "codec"))
 _SEED = sub_schema("seed")["default"]
 
 
@@ -29,7 +30,7 @@ class TrainConfig:
     """What one training run computes and how (see the schema for each key).
 
     ``patch``, ``hflip`` and ``vflip`` are ``dataset.augment``'s ``crop``, ``hflip`` and
-    ``vflip`` (and ``colour`` and ``snow`` its ``colour`` and ``snow``); ``val_patch`` is
+    ``vflip`` (and ``colour``, ``snow`` and ``codec`` its ``colour``, ``snow`` and ``codec``); ``val_patch`` is
     ``train.val_patch`` or else ``dataset.test_crop``; ``seed`` is ``train.seed`` or else the
     top-level ``seed``.
     """
@@ -41,6 +42,7 @@ class TrainConfig:
     loss: dict = field(default_factory=lambda: dict(_LOSS))
     colour: dict = field(default_factory=lambda: dict(_COLOUR))
     snow: dict = field(default_factory=lambda: {**_SNOW, "gain": list(_SNOW["gain"])})
+    codec: dict = field(default_factory=lambda: {**_CODEC, "crf": list(_CODEC["crf"])})
     steps: int | None = _TRAIN["steps"]
     epochs: int | None = _TRAIN["epochs"]
     batch_size: int = _TRAIN["batch_size"]
@@ -63,7 +65,7 @@ class TrainConfig:
     scan_backend: str = _TRAIN["scan_backend"]
 
     #: keys that change what a run computes; a checkpoint resumes only a run with the same ones
-    IDENTITY = ("preset", "model", "init", "loss", "colour", "snow", "batch_size", "lr", "betas", "patch", "hflip", "vflip",
+    IDENTITY = ("preset", "model", "init", "loss", "colour", "snow", "codec", "batch_size", "lr", "betas", "patch", "hflip", "vflip",
                 "seed", "gpus", "amp")
 
     #: keys of the config's train section that are for the workflow manager, not the loop
@@ -80,7 +82,7 @@ class TrainConfig:
         d = {k: v for k, v in train.items() if k not in cls.RESOURCE_KEYS}
         aug = dataset["augment"]
         d.update(patch=aug["crop"], hflip=aug["hflip"], vflip=aug["vflip"], colour=aug["colour"],
-                 snow=aug["snow"],
+                 snow=aug["snow"], codec=aug["codec"],
                  val_patch=train["val_patch"] or dataset["test_crop"],
                  seed=seed if train["seed"] is None else train["seed"])
         d.update(overrides)
@@ -104,6 +106,9 @@ class TrainConfig:
         if "snow" in d:
             d["snow"] = {**_SNOW, **d["snow"]}
             d["snow"]["gain"] = [float(g) for g in d["snow"]["gain"]]
+        if "codec" in d:
+            d["codec"] = {**_CODEC, **d["codec"]}
+            d["codec"]["crf"] = [int(c) for c in d["codec"]["crf"]]
         if d.get("steps") is not None:
             d["epochs"] = None
         cfg = cls(**d)
@@ -126,5 +131,7 @@ class TrainConfig:
             del ident["snow"]  # the default: runs from before the key keep their fingerprint
         elif not any(ident["snow"].get(k) for k in ("free", "overlay")):  # runs from before these keys
             ident["snow"] = {k: v for k, v in ident["snow"].items() if k not in ("free", "overlay")}
+        if not ident["codec"]["share"]:
+            del ident["codec"]  # no codec: runs from before the key keep their fingerprint
         text = json.dumps({"train": ident, "data": data_id}, sort_keys=True)
         return hashlib.sha256(text.encode()).hexdigest()[:16]

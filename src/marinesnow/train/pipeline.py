@@ -27,7 +27,7 @@ def pair_datasets(summary: str | os.PathLike, cfg: TrainConfig, root: str | os.P
     frames = model_config(cfg.preset, cfg.model).frames
     train_ds = PairDataset.from_summary(summary, "train", root=root, frames=frames, crop=cfg.patch,
                                         hflip=cfg.hflip, vflip=cfg.vflip, seed=cfg.seed,
-                                        colour=cfg.colour, snow=cfg.snow)
+                                        colour=cfg.colour, snow=cfg.snow, codec=cfg.codec)
     val_ds = PairDataset.from_summary(summary, "test", root=root, frames=frames, crop=cfg.val_patch, seed=cfg.seed)
     return train_ds, val_ds
 

@@ -150,7 +150,8 @@ def _datasets(doc: dict, root: Path, cfg: TrainConfig):
     frames = model_config(cfg.preset, cfg.model).frames
     (pairs, seqs, clean, masks), val, manifest_hash = pretrain_data(doc, root, frames)
     train_ds = PairDataset(pairs, seqs, clean, masks, split="train", frames=frames, crop=cfg.patch,
-                           hflip=cfg.hflip, vflip=cfg.vflip, seed=cfg.seed, colour=cfg.colour, snow=cfg.snow)
+                           hflip=cfg.hflip, vflip=cfg.vflip, seed=cfg.seed, colour=cfg.colour,
+                           snow=cfg.snow, codec=cfg.codec)
     return train_ds, val, manifest_hash, data_sha256(clean, masks, val)
 
 
