@@ -118,8 +118,14 @@ dataset:
   holdout: {clean: [survey_c], masks: []}
   # hard negatives, like the shipped weights' second stage (config/pretrain-bounded-id3.yaml, 0.4
   # free there): a quarter of the items with no snow, half with a burnt-in overlay, so the
-  # fine-tune keeps leaving snow-free pixels and on-screen text alone
-  augment: {crop: 128, hflip: true, vflip: false, snow: {free: 0.25, overlay: 0.5}}
+  # fine-tune keeps leaving snow-free pixels and on-screen text alone; and half of the items
+  # through H.264 at CRF 18-28 (the evaluation is delivered at 23), so the fine-tune sees snow as
+  # a delivery smears it. Against no codec, the same 200 steps, eval_heavy (none: 101.7 inliers/
+  # pair, 341,665 dense points): train seed 0 (the demo's) 101.0 vs 100.6 inliers, 341,287 vs
+  # 340,357 dense points; seed 1 101.7 vs 102.2, 341,904 vs 339,735; pixels changed off the snow
+  # 0.057 vs 0.055 % and 0.014 vs 0.013 %. A share of 1.0 (seed 0): 101.1 inliers, 340,300
+  augment: {crop: 128, hflip: true, vflip: false, snow: {free: 0.25, overlay: 0.5},
+            codec: {share: 0.5, crf: [18, 28], dilate: 4}}
   test_crop: null
 
 # ---------------------------------------------------------------- training (BVI-Mamba)
