@@ -29,13 +29,32 @@ if [ ! -x .venv/bin/python ]; then
   echo "bootstrap: creating .venv with $("$PYTHON" --version)"
   "$PYTHON" -m venv .venv
 fi
-# pip byte-compiles what it installs one file at a time (about 50 s of a 2-minute set-up here);
-# compileall does it on every core instead (the lock on 2 cores: 124, 127 s -> 98, 108 s). It exits 1
-# for the few files in the wheels that are not Python 3.11 (torch's py312 test helpers), which
-# pip skips the same way, so its status is not the set-up's.
-.venv/bin/python -m pip install -q --disable-pip-version-check --no-compile -r requirements.lock
-.venv/bin/python -m compileall -q -j 0 "$(.venv/bin/python -c 'import sysconfig; print(sysconfig.get_path("purelib"))')" \
-  >/dev/null 2>&1 || true
+# uv (pinned) installs the lock: it unpacks the wheels in parallel and byte-compiles on every core,
+# ~40 s where pip took ~105 s on 2 cores (fresh venv, cold caches); tools/pip_to_uv.py hands it
+# pip's configuration (mirrors, local wheels, constraints), which uv does not read. Where uv
+# cannot be had (or MARINESNOW_PIP=1), pip installs the lock as before: with --no-compile, then
+# compileall on every core (pip compiles one file at a time, ~50 s of its set-up). compileall
+# exits 1 for the few files in the wheels that are not Python 3.11 (torch's py312 test
+# helpers), which pip and uv skip the same way, so its status is not the set-up's.
+UV_VERSION=0.13.15
+installed=
+if [ "${MARINESNOW_PIP:-0}" != 1 ] \
+   && .venv/bin/python -m pip install -q --disable-pip-version-check "uv==$UV_VERSION" >/dev/null 2>&1 \
+   && uv_out=$(.venv/bin/python tools/pip_to_uv.py); then
+  uv_flags=()
+  [ -z "$uv_out" ] || mapfile -t uv_flags <<< "$uv_out"
+  if .venv/bin/uv pip install -q --python .venv/bin/python --compile-bytecode "${uv_flags[@]}" -r requirements.lock; then
+    installed=uv
+  else
+    echo "bootstrap: uv could not install requirements.lock; trying pip" >&2
+  fi
+fi
+if [ -z "$installed" ]; then
+  .venv/bin/python -m pip install -q --disable-pip-version-check --no-compile -r requirements.lock
+  .venv/bin/python -m compileall -q -j 0 "$(.venv/bin/python -c 'import sysconfig; print(sysconfig.get_path("purelib"))')" \
+    >/dev/null 2>&1 || true
+  installed=pip
+fi
 .venv/bin/python -m pip install -q --disable-pip-version-check --no-deps --no-build-isolation -e .
 touch .venv/.installed
-echo "bootstrap: .venv ready"
+echo "bootstrap: .venv ready (the lock installed with $installed)"
