@@ -10,6 +10,7 @@ rule clips:
         "results/logs/clips/{kind}/{clip}.log",
     benchmark:
         "results/benchmarks/clips/{kind}/{clip}.tsv"
+    priority: CHAIN_PRIORITY
     conda:
         "../envs/marinesnow.yaml"
     resources:

@@ -148,6 +148,19 @@ def method_kind(method):
     return METHODS[method]["kind"]
 
 
+# The model's chain (training material -> train -> the model's enhancement -> its metrics) is the
+# DAG's longest; its jobs go first whenever they are ready, so that the baselines' metrics fill
+# the cores around it rather than the chain starting after them and running alone at the end
+# (2026-12-25, fresh demo run without priorities: train started at 358 s of 607).
+CHAIN_PRIORITY = 500
+
+
+def chain_priority(wildcards):
+    """CHAIN_PRIORITY for a job of the model's chain: a model method's enhance and metrics jobs."""
+    method = METHODS.get(wildcards.method)  # None for the ceilings (clean, clean_delivered)
+    return CHAIN_PRIORITY if method is not None and method["kind"] == "model" else 0
+
+
 def enhance_inputs(wildcards):
     inputs = {"video": f"results/clips/eval/{wildcards.sequence}.mkv"}
     if method_kind(wildcards.method) == "model":

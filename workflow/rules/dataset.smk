@@ -25,6 +25,7 @@ rule frame_store:
         "results/benchmarks/frame_store/{clip}.tsv"
     wildcard_constraints:
         clip=r"[A-Za-z0-9][A-Za-z0-9_.-]*",
+    priority: CHAIN_PRIORITY
     conda:
         "../envs/marinesnow.yaml"
     resources:
@@ -46,6 +47,7 @@ rule manifest:
         "results/logs/dataset/manifest.log",
     benchmark:
         "results/benchmarks/manifest.tsv"
+    priority: CHAIN_PRIORITY
     conda:
         "../envs/marinesnow.yaml"
     resources:

@@ -21,6 +21,7 @@ rule enhance:
     wildcard_constraints:
         method="|".join(METHODS),
         sequence="|".join(config["eval_sequences"]) or "NONE",
+    priority: chain_priority
     conda:
         "../envs/marinesnow.yaml"
     threads: ENHANCE["threads"]

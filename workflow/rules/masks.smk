@@ -16,6 +16,7 @@ rule masks:
         "results/benchmarks/masks/{clip}.tsv"
     wildcard_constraints:
         clip=r"[A-Za-z0-9][A-Za-z0-9_.-]*",
+    priority: CHAIN_PRIORITY
     conda:
         "../envs/marinesnow.yaml"
     resources:

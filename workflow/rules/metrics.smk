@@ -38,6 +38,7 @@ rule metrics:
     wildcard_constraints:
         method="|".join(METRICS_METHODS),
         sequence="|".join(METRICS_SEQUENCES) or "NONE",
+    priority: chain_priority
     conda:
         "../envs/marinesnow.yaml"
     threads: METRICS["threads"]

@@ -26,6 +26,7 @@ rule train:
         "results/logs/train/train.log",
     benchmark:
         "results/benchmarks/train.tsv"
+    priority: CHAIN_PRIORITY
     conda:
         "../envs/marinesnow.yaml"
     threads: TRAIN["threads"]
