@@ -152,7 +152,9 @@ train:
   val_every: 100
   val_items: 16              # intermediate validations on 16 test pairs; the last one on all
   checkpoint_every: 100
-  threads: 2
+  # one core: a second thread made the 200 steps only 1.4x faster (159 -> 113 s) and kept the
+  # other core from a metrics job, so the whole demo runs sooner with the train job on one
+  threads: 1
 
 clips:
   preview: true    # an H.264 .mp4 beside every lossless FFV1 clip
