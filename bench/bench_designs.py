@@ -24,7 +24,10 @@ Measured 2026-12-24 on the 2-core EPYC (quiet, one process per design): enhance 
 shipped, 1.30 at frames 3 (1.76x), 1.85 at groups 1 (1.24x), 1.20 at frames 3, groups 1,
 reconstruct 1 (1.90x); the train step 0.97 s, 0.63 at frames 3 (1.54x), 0.53 at frames 3,
 groups 1, reconstruct 1 (1.84x). bf16 autocast is no option on this CPU (no AVX-512 BF16 or
-AMX): an 8 -> 54 offset conv at 672x384 took 32x as long as in fp32.
+AMX): an 8 -> 54 offset conv at 672x384 took 32x as long as in fp32. The hosts differ between
+days: on 2026-12-25's (with avx512_bf16) a 16 -> 216 offset conv at 128² was 1.47x faster under
+bf16 autocast (37.4 -> 25.5 ms forward and backward), yet the whole paper-preset step slower
+(1.81, 1.80 s against 1.67, 1.72 s in fp32): compare figures within one run only.
 """
 
 from __future__ import annotations
